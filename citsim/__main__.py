@@ -1,0 +1,5 @@
+import sys
+
+from citsim.cli import main
+
+sys.exit(main())

@@ -1,0 +1,208 @@
+"""Episodes: a World plus termination, events and the per-episode outcome.
+
+``Episode`` is the Python API the planner and the data collector drive;
+``CitsimEnv`` offers the same as a ``gymnasium.Env`` whose action is a
+rough plan (5 waypoints at 1 Hz, relative to the ego).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from envs.ego import EGO_ID, TrackingEgo
+from envs.measures import time_to_collision
+from envs.plan import PLAN_TIMES, PLAN_WAYPOINTS, Plan
+from envs.road import EXIT_END
+from envs.scenarios import Scenario
+from envs.scene import FRAME_DT, HISTORY_FRAMES, STATE_FIELDS, Scene
+from envs.world import Collision, World
+
+EXIT_LINGER_S = 2.0  # after taking the exit the episode ends this much later
+
+
+@dataclass
+class EgoLog:
+    """Per-frame ego record, the raw material of every closed-loop metric."""
+
+    time_s: list[float] = field(default_factory=list)
+    state: list[np.ndarray] = field(default_factory=list)  # x, y, vx, vy, heading (world)
+    speed: list[float] = field(default_factory=list)
+    lane: list[int] = field(default_factory=list)
+    min_ttc_s: list[float] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"time_s": np.array(self.time_s), "state": np.array(self.state).reshape(-1, len(STATE_FIELDS)),
+                "speed": np.array(self.speed), "lane": np.array(self.lane), "min_ttc_s": np.array(self.min_ttc_s)}
+
+
+class Episode:
+    """Drive a scenario instance frame by frame, with a tracked plan or the reference driver."""
+
+    def __init__(self, scenario: Scenario, seed: int, ego: str = "tracker"):
+        self.scenario = scenario
+        self.seed = int(seed)
+        self.world = World(scenario, seed, ego_kind=ego)
+        self.start_x = float(self.world.ego.position[0])
+        self.log = EgoLog()
+        self.done = False
+        self.termination = ""
+        self.goal_time_s: float | None = None
+        self._exit_time: float | None = None
+        self._log_frame()
+
+    @property
+    def time_s(self) -> float:
+        return self.world.time_s
+
+    @property
+    def scene(self) -> Scene:
+        return self.world.scene()
+
+    @property
+    def ego_collisions(self) -> list[Collision]:
+        return [c for c in self.world.collisions if EGO_ID in c.ids]
+
+    def _log_frame(self) -> None:
+        ids, states, lanes = self.world.vehicle_states()
+        ego_row = int(np.flatnonzero(ids == EGO_ID)[0])
+        others = np.flatnonzero(ids != EGO_ID)
+        sizes = np.array([[v.LENGTH, v.WIDTH] for v in self.world.road.vehicles])
+        ttc = time_to_collision(states[ego_row], states[others], sizes[ego_row], sizes[others])
+        self.log.time_s.append(self.time_s)
+        self.log.state.append(states[ego_row].copy())
+        self.log.speed.append(float(self.world.ego.speed))
+        self.log.lane.append(int(lanes[ego_row]))
+        self.log.min_ttc_s.append(ttc)
+
+    def step_frame(self) -> list[Collision]:
+        """Advance 0.2 s and update termination."""
+        if self.done:
+            raise RuntimeError("episode is over; make a new Episode to start again")
+        collisions = self.world.step_frame()
+        self._log_frame()
+        self._check_goal()
+        if any(EGO_ID in c.ids for c in collisions):
+            self._finish("collision")
+        elif not self.world.ego_on_road():
+            self._finish("off_road")
+        elif self.time_s >= self.scenario.duration_s - 1e-9:
+            self._finish("time_limit")
+        elif self.scenario.road == "exit" and self._exit_time is None and self.world.ego.position[0] > EXIT_END + 10:
+            self._finish("missed_exit")
+        elif self._exit_time is not None and self.time_s - self._exit_time >= EXIT_LINGER_S:
+            self._finish("exited")
+        return collisions
+
+    def _check_goal(self) -> None:
+        if self.goal_time_s is not None:
+            return
+        if self.scenario.road == "merge" and self.world.merged():
+            self.goal_time_s = self.time_s
+        elif self.scenario.road == "exit" and self.world.exited():
+            self.goal_time_s = self._exit_time = self.time_s
+
+    def _finish(self, reason: str) -> None:
+        self.done, self.termination = True, reason
+
+    def execute(self, plan: Plan, duration_s: float) -> list[Collision]:
+        """Track ``plan`` for ``duration_s`` (or until the episode ends); returns collisions seen."""
+        ego = self.world.ego
+        if not isinstance(ego, TrackingEgo):
+            raise TypeError("execute() needs an episode made with ego='tracker'")
+        ego.follow(plan)
+        return self.advance(duration_s)
+
+    def advance(self, duration_s: float) -> list[Collision]:
+        """Step frames for ``duration_s`` with whatever the ego is doing now."""
+        seen: list[Collision] = []
+        for _ in range(int(round(duration_s / FRAME_DT))):
+            if self.done:
+                break
+            seen.extend(self.step_frame())
+        return seen
+
+    def run_to_end(self) -> None:
+        while not self.done:
+            self.step_frame()
+
+    def outcome(self) -> dict:
+        """The episode's summary record (the ``episodes`` entries of summary.json)."""
+        log = self.log.arrays()
+        collision = bool(self.ego_collisions)
+        mean_speed = float(log["speed"].mean())
+        if self.scenario.road == "merge":
+            goal = self.goal_time_s is not None
+        elif self.scenario.road == "exit":
+            goal = self._exit_time is not None
+        else:
+            goal = mean_speed >= 0.85 * self.scenario.ego_target_speed_mps
+        on_road = self.termination != "off_road"
+        return {
+            "scenario": self.scenario.name,
+            "seed": self.seed,
+            "collision": collision,
+            "collided_with": [int(c.ids[1] if c.ids[0] == EGO_ID else c.ids[0]) for c in self.ego_collisions],
+            "off_road": not on_road,
+            "goal_reached": bool(goal),
+            "success": bool(goal and not collision and on_road),
+            "termination": self.termination,
+            "duration_s": round(self.time_s, 3),
+            "progress_m": round(float(log["state"][-1, 0] - self.start_x), 3),
+            "mean_speed_mps": round(mean_speed, 3),
+            "min_ttc_s": round(float(log["min_ttc_s"].min()), 3) if np.isfinite(log["min_ttc_s"].min()) else None,
+            "time_to_goal_s": self.goal_time_s,
+        }
+
+
+class CitsimEnv(gym.Env):
+    """gymnasium view of an Episode: observe the Scene, act with a rough plan.
+
+    Observation: a dict of the Scene's arrays padded to ``max_agents``.
+    Action: (5, 2) waypoints at 1..5 s, metres relative to the ego's
+    current position; each step tracks it for ``replan_period_s``.
+    Reward: metres of progress in the step, minus 100 on a collision.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scenario: Scenario, max_agents: int = 32, replan_period_s: float = 1.0):
+        self.scenario = scenario
+        self.max_agents = max_agents
+        self.replan_period_s = replan_period_s
+        a, h = max_agents, HISTORY_FRAMES
+        self.observation_space = gym.spaces.Dict({
+            "history": gym.spaces.Box(-np.inf, np.inf, (a, h, len(STATE_FIELDS)), np.float32),
+            "history_mask": gym.spaces.MultiBinary((a, h)),
+            "agent_mask": gym.spaces.MultiBinary(a),
+        })
+        self.action_space = gym.spaces.Box(-200.0, 200.0, (PLAN_WAYPOINTS, 2), np.float64)
+        self.episode: Episode | None = None
+
+    def _observe(self) -> dict:
+        scene = self.episode.scene
+        n = min(scene.num_agents, self.max_agents)
+        obs = {"history": np.zeros(self.observation_space["history"].shape, np.float32),
+               "history_mask": np.zeros((self.max_agents, HISTORY_FRAMES), np.int8),
+               "agent_mask": np.zeros(self.max_agents, np.int8)}
+        obs["history"][:n] = scene.history[:n]
+        obs["history_mask"][:n] = scene.history_mask[:n]
+        obs["agent_mask"][:n] = 1
+        return obs
+
+    def reset(self, *, seed: int | None = None, options=None):
+        super().reset(seed=seed)
+        self.episode = Episode(self.scenario, 0 if seed is None else seed)
+        return self._observe(), {}
+
+    def step(self, action):
+        before = self.episode.world.ego.position[0]
+        plan = Plan(np.asarray(action, np.float64) + self.episode.world.ego.position, PLAN_TIMES)
+        collisions = self.episode.execute(plan, self.replan_period_s)
+        reward = float(self.episode.world.ego.position[0] - before) - 100.0 * bool(
+            [c for c in collisions if EGO_ID in c.ids])
+        terminated = self.episode.done and self.episode.termination != "time_limit"
+        truncated = self.episode.done and self.episode.termination == "time_limit"
+        return self._observe(), reward, terminated, truncated, {"outcome": self.episode.outcome()}

@@ -1,0 +1,150 @@
+"""Road networks for the built-in scenarios, on highway-env's lane primitives.
+
+Every road is straight along x with lane k centred at y = 4 k, so a lane
+*number* (0 = leftmost main lane) is a plain integer that planners and
+predictors share. Ramps and exit lanes get the number of the lane they
+join or leave from, one past the last main lane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from highway_env.road.lane import CircularLane, LineType, SineLane, StraightLane
+from highway_env.road.road import Road, RoadNetwork
+from highway_env.vehicle.objects import Obstacle
+
+from envs.scenarios import Scenario
+
+LANE_WIDTH = StraightLane.DEFAULT_WIDTH  # 4 m
+
+# Merge geometry, as in highway-env's merge-v0: ramp, converging sine, acceleration lane.
+MERGE_RAMP_END = 150.0
+MERGE_CONVERGE_END = 230.0
+MERGE_LANE_END = 310.0
+MERGE_UPSTREAM = 300.0  # main road starts this far before the ramp, so traffic can arrive
+EXIT_START = 400.0
+EXIT_END = 500.0
+
+
+@dataclass
+class RoadLayout:
+    """A road network plus what the rest of citsim needs to know about it."""
+
+    road: Road
+    main_lanes: int
+    lane_offsets: dict[tuple[str, str], int] = field(default_factory=dict)  # edge -> lane number of its id 0
+    traffic_destination: str = ""
+    ego_destination: str = ""
+    x_min: float = 0.0
+    x_max: float = 1000.0
+    merge_lane_end_x: float | None = None  # merge: the acceleration lane ends here
+    exit_x: tuple[float, float] | None = None  # exit: the exit lane spans these x
+    side_lane_centre: Callable[[np.ndarray], np.ndarray] | None = None  # y(x) of the ramp or exit lane
+
+    def lane_number(self, lane_index) -> int:
+        _from, _to, _id = lane_index
+        return self.lane_offsets.get((_from, _to), 0) + _id
+
+    def lane_numbers(self, lane_indices) -> np.ndarray:
+        return np.array([self.lane_number(li) for li in lane_indices], dtype=np.int8)
+
+    def main_lane_index(self, x: float, lane: int):
+        """highway-env lane index of main lane ``lane`` at longitudinal position ``x``."""
+        return self.road.network.get_closest_lane_index(np.array([x, lane * LANE_WIDTH]), 0.0)
+
+    def lane_centre_y(self, lane: int, x: np.ndarray) -> np.ndarray:
+        """World y of lane number ``lane``'s centre line at world ``x`` (vectorised)."""
+        x = np.asarray(x, dtype=np.float64)
+        if lane == self.main_lanes and self.side_lane_centre is not None:
+            return self.side_lane_centre(x)
+        return np.full_like(x, lane * LANE_WIDTH)
+
+    def lane_exists(self, lane: int, x: float) -> bool:
+        """Whether lane number ``lane`` is drivable at ``x`` (used by candidate generation)."""
+        if 0 <= lane < self.main_lanes:
+            return self.x_min <= x <= self.x_max
+        if lane == self.main_lanes and self.merge_lane_end_x is not None:
+            return x < self.merge_lane_end_x
+        if lane == self.main_lanes and self.exit_x is not None:
+            return self.exit_x[0] <= x
+        return False
+
+
+def _main_line_types(lane: int, lanes: int, right_edge: str = LineType.CONTINUOUS_LINE):
+    return [LineType.CONTINUOUS_LINE if lane == 0 else LineType.STRIPED,
+            right_edge if lane == lanes - 1 else LineType.NONE]
+
+
+def build_road(scenario: Scenario, np_random: np.random.RandomState) -> RoadLayout:
+    builders = {"merge": _merge_road, "highway": _highway_road, "exit": _exit_road}
+    return builders[scenario.road](scenario, np_random)
+
+
+def _highway_road(scenario: Scenario, np_random) -> RoadLayout:
+    net = RoadNetwork.straight_road_network(scenario.lanes_count, start=0.0, length=scenario.road_length_m,
+                                            speed_limit=35.0, nodes_str=("0", "1"))
+    road = Road(network=net, np_random=np_random)
+    return RoadLayout(road, scenario.lanes_count, traffic_destination="1", ego_destination="1",
+                      x_min=0.0, x_max=scenario.road_length_m)
+
+
+def _merge_road(scenario: Scenario, np_random) -> RoadLayout:
+    n = scenario.lanes_count
+    net = RoadNetwork()
+    c, s, none = LineType.CONTINUOUS_LINE, LineType.STRIPED, LineType.NONE
+    sections = [("a", "b", -MERGE_UPSTREAM, MERGE_CONVERGE_END), ("b", "c", MERGE_CONVERGE_END, MERGE_LANE_END),
+                ("c", "d", MERGE_LANE_END, scenario.road_length_m)]
+    for _from, _to, x0, x1 in sections:
+        for lane in range(n):
+            right = s if (_from, _to) == ("b", "c") else c
+            net.add_lane(_from, _to, StraightLane([x0, lane * LANE_WIDTH], [x1, lane * LANE_WIDTH],
+                                                  line_types=_main_line_types(lane, n, right), speed_limit=35.0))
+    amplitude = 3.25
+    ramp_y = n * LANE_WIDTH + 2 * amplitude  # 14.5 m for two lanes, as in highway-env
+    ramp = StraightLane([0, ramp_y], [MERGE_RAMP_END, ramp_y], line_types=[c, c], forbidden=True, speed_limit=35.0)
+    converge = SineLane(ramp.position(MERGE_RAMP_END, -amplitude), ramp.position(MERGE_CONVERGE_END, -amplitude),
+                        amplitude, 2 * np.pi / (2 * (MERGE_CONVERGE_END - MERGE_RAMP_END)), np.pi / 2,
+                        line_types=[c, c], forbidden=True, speed_limit=35.0)
+    start = converge.position(MERGE_CONVERGE_END - MERGE_RAMP_END, 0)
+    acceleration = StraightLane(start, [MERGE_LANE_END, start[1]], line_types=[none, c], forbidden=True, speed_limit=35.0)
+    net.add_lane("j", "k", ramp)
+    net.add_lane("k", "b", converge)
+    net.add_lane("b", "c", acceleration)
+    road = Road(network=net, np_random=np_random)
+    road.objects.append(Obstacle(road, acceleration.position(acceleration.length, 0)))
+
+    def ramp_centre(x: np.ndarray) -> np.ndarray:
+        phase = np.pi * np.clip(x - MERGE_RAMP_END, 0.0, MERGE_CONVERGE_END - MERGE_RAMP_END) / (
+            MERGE_CONVERGE_END - MERGE_RAMP_END)
+        return ramp_y - amplitude + amplitude * np.cos(phase)
+
+    return RoadLayout(road, n, lane_offsets={("j", "k"): n, ("k", "b"): n}, traffic_destination="d",
+                      ego_destination="d", x_min=-MERGE_UPSTREAM, x_max=scenario.road_length_m,
+                      merge_lane_end_x=MERGE_LANE_END, side_lane_centre=ramp_centre)
+
+
+def _exit_road(scenario: Scenario, np_random) -> RoadLayout:
+    n = scenario.lanes_count
+    net = RoadNetwork.straight_road_network(n, start=0.0, length=EXIT_START, speed_limit=35.0, nodes_str=("0", "1"))
+    net = RoadNetwork.straight_road_network(n + 1, start=EXIT_START, length=EXIT_END - EXIT_START,
+                                            speed_limit=35.0, nodes_str=("1", "2"), net=net)
+    net = RoadNetwork.straight_road_network(n, start=EXIT_END, length=scenario.road_length_m - EXIT_END,
+                                            speed_limit=35.0, nodes_str=("2", "3"), net=net)
+    radius = 150.0
+    centre = np.array([EXIT_END, n * LANE_WIDTH + radius])
+    net.add_lane("2", "exit", CircularLane(center=centre, radius=radius, start_phase=3 * np.pi / 2,
+                                           end_phase=2 * np.pi, speed_limit=25.0,
+                                           line_types=[LineType.CONTINUOUS_LINE, LineType.CONTINUOUS_LINE]))
+    road = Road(network=net, np_random=np_random)
+
+    def exit_centre(x: np.ndarray) -> np.ndarray:
+        along = np.clip(x - EXIT_END, 0.0, radius)
+        return centre[1] - np.sqrt(radius ** 2 - along ** 2)
+
+    return RoadLayout(road, n, lane_offsets={("2", "exit"): n}, traffic_destination="3", ego_destination="exit",
+                      x_min=0.0, x_max=scenario.road_length_m, exit_x=(EXIT_START, EXIT_END),
+                      side_lane_centre=exit_centre)
+

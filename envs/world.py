@@ -1,0 +1,154 @@
+"""The simulated world: a highway-env road, its traffic, the ego, stepped in 5 Hz frames."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+from highway_env.vehicle.objects import Obstacle
+
+from envs.ego import EGO_ID, ReferenceEgo, make_ego
+from envs.road import LANE_WIDTH, MERGE_CONVERGE_END, RoadLayout, build_road
+from envs.scenarios import Scenario
+from envs.scene import FRAME_DT, FRAME_HZ, HistoryBuffer, Scene
+from envs.traffic import TrafficWindow
+
+OBSTACLE_ID = -1
+
+
+@dataclass(frozen=True)
+class Collision:
+    time_s: float
+    ids: tuple[int, int]  # the two vehicles; OBSTACLE_ID for a static obstacle
+
+
+class World:
+    """One seeded instance of a scenario. ``step_frame`` advances 0.2 s."""
+
+    def __init__(self, scenario: Scenario, seed: int, ego_kind: str = "tracker"):
+        self.scenario = scenario
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.layout: RoadLayout = build_road(scenario, np.random.RandomState(self.seed))
+        self.road = self.layout.road
+        self.dt = 1.0 / scenario.simulation_hz
+        self.ticks_per_frame = scenario.simulation_hz // FRAME_HZ
+        self.frame = 0
+        self.ego = self._make_ego(ego_kind)
+        self.road.vehicles.append(self.ego)
+        self.traffic = TrafficWindow(scenario, self.layout, self.rng)
+        self.traffic.populate(self.ego.position[0])
+        self.collisions: list[Collision] = []
+        self.history = HistoryBuffer()
+        self._record()
+
+    @property
+    def time_s(self) -> float:
+        return self.frame * FRAME_DT
+
+    def _make_ego(self, kind: str):
+        s, layout, rng = self.scenario, self.layout, self.rng
+        network = self.road.network
+        if s.road == "merge":
+            lane_index = ("j", "k", 0)
+            lane = network.get_lane(lane_index)
+            position = lane.position(rng.uniform(20.0, 50.0), 0.0)
+        else:
+            x = rng.uniform(60.0, 120.0) if s.road == "exit" else 300.0
+            lane_number = s.ego_start_lane if s.road == "exit" else int(rng.integers(s.lanes_count))
+            lane_index = layout.main_lane_index(x, lane_number)
+            lane = network.get_lane(lane_index)
+            position = lane.position(lane.local_coordinates(np.array([x, 0.0]))[0], 0.0)
+        ego = make_ego(kind, self.road, position, lane.heading_at(lane.local_coordinates(position)[0]),
+                       s.ego_start_speed_mps, self.dt)
+        ego.target_speed = s.ego_target_speed_mps
+        if isinstance(ego, ReferenceEgo):
+            ego.route = self._reference_route(lane_index)
+        return ego
+
+    def _reference_route(self, start):
+        """A route whose lane ids make MOBIL head for the goal lane (merge into / exit from traffic)."""
+        n = self.layout.main_lanes
+        if self.scenario.road == "merge":
+            return [start, ("k", "b", 0), ("b", "c", n - 1), ("c", "d", n - 1)]
+        if self.scenario.road == "exit":
+            return [("0", "1", n - 1), ("1", "2", n), ("2", "exit", 0)]
+        return None
+
+    # --- stepping -----------------------------------------------------------------------------
+    def step_frame(self) -> list[Collision]:
+        """Advance one 5 Hz frame; returns the collisions that happened in it."""
+        new: list[Collision] = []
+        for _ in range(self.ticks_per_frame):
+            crashed_before = {id(v) for v in self.road.vehicles if v.crashed}
+            self.road.act()
+            self.road.step(self.dt)
+            newly = [v for v in self.road.vehicles if v.crashed and id(v) not in crashed_before]
+            new.extend(self._pair_collisions(newly))
+        self.traffic.maintain(self.ego)
+        self.frame += 1
+        self.collisions.extend(new)
+        self._record()
+        return new
+
+    def _pair_collisions(self, newly) -> list[Collision]:
+        """Pair each newly crashed vehicle with the nearest newly crashed one (or an obstacle)."""
+        out, seen = [], set()
+        obstacles = [o for o in self.road.objects if isinstance(o, Obstacle)]
+        for v in newly:
+            if id(v) in seen:
+                continue
+            others = [o for o in newly if o is not v and id(o) not in seen]
+            near_obstacle = min((np.linalg.norm(o.position - v.position) for o in obstacles), default=np.inf)
+            partner = min(others, key=lambda o: np.linalg.norm(o.position - v.position), default=None)
+            if partner is not None and np.linalg.norm(partner.position - v.position) <= near_obstacle:
+                seen.update({id(v), id(partner)})
+                out.append(Collision(self.time_s + FRAME_DT, (v.citsim_id, partner.citsim_id)))
+            else:
+                seen.add(id(v))
+                out.append(Collision(self.time_s + FRAME_DT, (v.citsim_id, OBSTACLE_ID)))
+        return out
+
+    def _record(self) -> None:
+        vehicles = self.road.vehicles
+        ids = np.array([v.citsim_id for v in vehicles], dtype=np.int64)
+        states = np.array([[v.position[0], v.position[1], v.speed * np.cos(v.heading), v.speed * np.sin(v.heading),
+                            v.heading] for v in vehicles], dtype=np.float64)
+        lanes = self.layout.lane_numbers([v.lane_index for v in vehicles])
+        sizes = np.array([[v.LENGTH, v.WIDTH] for v in vehicles], dtype=np.float32)
+        self.history.record(ids, states, lanes, sizes)
+        self._current = (ids, states, lanes)
+
+    # --- views --------------------------------------------------------------------------------
+    def scene(self) -> Scene:
+        """The current Scene: the ego first, then the others by distance."""
+        ids, states, _ = self._current
+        distance = np.hypot(*(states[:, :2] - self.ego.position).T)
+        distance[ids == EGO_ID] = -1.0
+        order = np.argsort(distance, kind="stable")
+        return self.history.scene(self.time_s, ids[order])
+
+    def vehicle_states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Current (ids, world states (N, 5), lane numbers) of every simulated vehicle, ego included."""
+        return self._current
+
+    @property
+    def ego_lane(self) -> int:
+        return self.layout.lane_number(self.ego.lane_index)
+
+    def ego_on_road(self) -> bool:
+        return bool(self.ego.on_road)
+
+    def merged(self) -> bool:
+        """merge: the ego has left the ramp for a main lane."""
+        return self.ego_lane < self.layout.main_lanes and self.ego.position[0] > MERGE_CONVERGE_END - 10.0
+
+    def exited(self) -> bool:
+        """exit: the ego is in the exit lane or on the exit ramp."""
+        return self.ego.lane_index[:2] == ("2", "exit") or (
+            self.ego_lane == self.layout.main_lanes and abs(self.ego.position[1] - self.ego_lane * LANE_WIDTH) < 1.0)
+
+    def clone(self) -> World:
+        """An independent copy (about a millisecond): for counterfactual branches and the oracle."""
+        return copy.deepcopy(self)
