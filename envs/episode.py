@@ -21,6 +21,7 @@ from envs.scene import FRAME_DT, HISTORY_FRAMES, STATE_FIELDS, Scene
 from envs.world import Collision, World
 
 EXIT_LINGER_S = 2.0  # after taking the exit the episode ends this much later
+FOLLOWER_RANGE_M = 40.0  # vehicles this close behind the ego count as its followers
 
 
 @dataclass
@@ -32,10 +33,14 @@ class EgoLog:
     speed: list[float] = field(default_factory=list)
     lane: list[int] = field(default_factory=list)
     min_ttc_s: list[float] = field(default_factory=list)
+    min_gap_m: list[float] = field(default_factory=list)  # bumper gap to the nearest vehicle on the ego's path
+    follower_acc: list[float] = field(default_factory=list)  # hardest acceleration among vehicles just behind
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {"time_s": np.array(self.time_s), "state": np.array(self.state).reshape(-1, len(STATE_FIELDS)),
-                "speed": np.array(self.speed), "lane": np.array(self.lane), "min_ttc_s": np.array(self.min_ttc_s)}
+        out = {name: np.array(getattr(self, name)) for name in
+               ("time_s", "speed", "lane", "min_ttc_s", "min_gap_m", "follower_acc")}
+        out["state"] = np.array(self.state).reshape(-1, len(STATE_FIELDS))
+        return out
 
 
 class Episode:
@@ -71,11 +76,26 @@ class Episode:
         others = np.flatnonzero(ids != EGO_ID)
         sizes = np.array([[v.LENGTH, v.WIDTH] for v in self.world.road.vehicles])
         ttc = time_to_collision(states[ego_row], states[others], sizes[ego_row], sizes[others])
+        gap, follower_acc = self._neighbourhood(states, sizes, ego_row, others)
         self.log.time_s.append(self.time_s)
+        self.log.min_gap_m.append(gap)
+        self.log.follower_acc.append(follower_acc)
         self.log.state.append(states[ego_row].copy())
         self.log.speed.append(float(self.world.ego.speed))
         self.log.lane.append(int(lanes[ego_row]))
         self.log.min_ttc_s.append(ttc)
+
+    def _neighbourhood(self, states, sizes, ego_row, others) -> tuple[float, float]:
+        """Bumper gap to the nearest vehicle sharing the ego's path, and the hardest braking behind it."""
+        ego = states[ego_row]
+        dx = states[others, 0] - ego[0]
+        overlap = np.abs(states[others, 1] - ego[1]) < (sizes[ego_row, 1] + sizes[others, 1]) / 2 + 0.3
+        gaps = np.abs(dx) - (sizes[ego_row, 0] + sizes[others, 0]) / 2
+        gap = float(gaps[overlap].min()) if overlap.any() else float("inf")
+        vehicles = self.world.road.vehicles
+        behind = [vehicles[i] for i in others[overlap & (dx < 0) & (dx > -FOLLOWER_RANGE_M)]]
+        follower_acc = min((float(v.action["acceleration"]) for v in behind), default=0.0)
+        return gap, follower_acc
 
     def step_frame(self) -> list[Collision]:
         """Advance 0.2 s and update termination."""
