@@ -1,0 +1,105 @@
+"""Collect a prediction dataset from simulated episodes (factual and counterfactual)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from envs.collect import CollectConfig, collect_episode, stack_samples
+from envs.dataset import DatasetWriter, sample_fields
+from envs.scenarios import Scenario, load_scenario
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, help="built-in name or a .toml file")
+    parser.add_argument("--episodes", type=int, required=True, help="number of episodes (seeds seed..seed+N-1)")
+    parser.add_argument("--seed", type=int, default=0, help="first episode seed (default: 0)")
+    parser.add_argument("--out", type=Path, required=True, help="output .citsim file")
+    parser.add_argument("--counterfactual", type=int, default=0, metavar="M",
+                        help="branches per branching state (default: 0, factual only)")
+    parser.add_argument("--branch-every", type=int, default=CollectConfig.branch_every, metavar="FRAMES",
+                        help=f"frames between branching states (default: {CollectConfig.branch_every})")
+    parser.add_argument("--stride", type=int, default=CollectConfig.stride,
+                        help=f"frames between factual samples (default: {CollectConfig.stride})")
+    parser.add_argument("--max-agents", type=int, default=CollectConfig.max_agents)
+    parser.add_argument("--area-m", type=float, default=CollectConfig.area_ahead_m,
+                        help="targets within this many metres ahead of or behind the ego (default: 50)")
+    parser.add_argument("--area-lanes", type=int, default=CollectConfig.area_lanes,
+                        help="targets within this many lanes of the ego (default: 1)")
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--json", action="store_true", help="print the collection report as JSON")
+
+
+def _one(job: tuple[Scenario, int, CollectConfig]):
+    scenario, seed, config = job
+    samples, spreads, crashed = collect_episode(scenario, seed, config)
+    return stack_samples(samples, config.max_agents), spreads, crashed
+
+
+def spread_report(spreads: list[float], crashed_branches: int, branches: int) -> dict:
+    """How much the counterfactual branches disagree: the signal a conditional predictor can learn."""
+    if not spreads:
+        return {"targets": 0, "crashed_branches": crashed_branches, "branches": branches}
+    s = np.asarray(spreads)
+    return {
+        "targets": int(len(s)),
+        "branches": branches,
+        "crashed_branches": crashed_branches,
+        "spread_5s_m": {q: round(float(np.percentile(s, p)), 3) for q, p in
+                        (("p10", 10), ("p50", 50), ("p90", 90), ("max", 100))},
+        "share_over_1m": round(float(np.mean(s > 1.0)), 3),
+        "share_over_5m": round(float(np.mean(s > 5.0)), 3),
+    }
+
+
+def main(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    for name in ("episodes", "workers", "stride", "max_agents", "branch_every"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be at least 1")
+    if args.counterfactual < 0:
+        raise ValueError("--counterfactual must be 0 or more")
+    config = CollectConfig(max_agents=args.max_agents, area_ahead_m=args.area_m, area_behind_m=args.area_m,
+                           area_lanes=args.area_lanes, stride=args.stride, counterfactual=args.counterfactual,
+                           branch_every=args.branch_every)
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    metadata = {"scenario": scenario.name, "seeds": [seeds[0], seeds[-1]], "config": config.__dict__,
+                "source": "citsim collect"}
+    jobs = [(scenario, seed, config) for seed in seeds]
+    spreads, crashed, total, branches = [], 0, 0, 0
+    with DatasetWriter(args.out, sample_fields(config.max_agents), metadata) as writer:
+        if args.workers == 1:
+            results = map(_one, jobs)
+            pool = None
+        else:
+            pool = ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("fork"))
+            results = pool.map(_one, jobs)
+        try:
+            for batch, episode_spreads, episode_crashed in tqdm(results, total=len(jobs), unit="episode",
+                                                               desc=f"collect {scenario.name}", file=sys.stderr):
+                writer.append(batch)
+                total += len(batch["frame"])
+                branches += int((batch["branch"] >= 0).sum())
+                spreads += episode_spreads
+                crashed += episode_crashed
+            if args.counterfactual:
+                writer.metadata["counterfactual"] = spread_report(spreads, crashed, branches)
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+    report = {"out": str(args.out), "samples": total, "episodes": len(seeds), "scenario": scenario.name,
+              **({"counterfactual": writer.metadata["counterfactual"]} if args.counterfactual else {})}
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(f"wrote {total} samples from {len(seeds)} episodes to {args.out}")
+        if args.counterfactual:
+            print("counterfactual spread:", json.dumps(report["counterfactual"]))
+    return 0

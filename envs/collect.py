@@ -1,0 +1,215 @@
+"""Dataset collection: factual episodes and counterfactual branches, as PiP-style samples.
+
+An episode's ego is driven either by the reference IDM/MOBIL driver or by
+the tracker following randomly sampled rough plans, so ego futures are
+diverse. Every ``stride``-th frame with 3 s of history and 5 s of future
+becomes a sample. With ``counterfactual = M``, the world is cloned every
+``branch_every`` frames and rolled forward M times, each with a different
+random rough plan: the same history with several ego futures and the true
+reaction of every target to each.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from envs.dataset import DEFAULT_MAX_AGENTS, sample_fields
+from envs.ego import EGO_ID, TrackingEgo
+from envs.episode import Episode
+from envs.labels import maneuver_labels
+from envs.plan import PLAN_TIMES, Plan
+from envs.scenarios import Scenario
+from envs.scene import FRAME_HZ, FUTURE_FRAMES, HISTORY_FRAMES, Scene
+from envs.world import World
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    max_agents: int = DEFAULT_MAX_AGENTS
+    area_ahead_m: float = 50.0  # targets: within this far ahead of the ego ...
+    area_behind_m: float = 50.0  # ... or behind it ...
+    area_lanes: int = 1  # ... and at most this many lanes to either side
+    stride: int = 2  # frames between factual samples
+    counterfactual: int = 0  # branches per branching state (0: factual only)
+    branch_every: int = 10  # frames between branching states
+    reference_share: float = 0.5  # share of episodes driven by the reference IDM/MOBIL ego
+    replan_s: tuple[float, float] = (1.0, 2.5)  # random-plan ego: time between new plans
+
+
+def random_plan(world: World, rng: np.random.Generator) -> Plan:
+    """A rough plan for the tracker: a random lane (current or adjacent) and target speed."""
+    ego, layout = world.ego, world.layout
+    x, speed = float(ego.position[0]), float(ego.speed)
+    lane = world.ego_lane
+    lanes = [k for k in (lane - 1, lane, lane + 1) if 0 <= k <= layout.main_lanes and layout.lane_exists(k, x + 3 * speed)]
+    target_lane = int(rng.choice(lanes if lanes else [lane]))
+    target_speed = float(np.clip(speed + rng.uniform(-8.0, 6.0), 0.0, 35.0))
+    ramp_s = rng.uniform(2.0, 4.0)
+    t = PLAN_TIMES
+    # distance under a linear speed ramp to target_speed over ramp_s, constant afterwards
+    distance = speed * t + (target_speed - speed) * np.where(t < ramp_s, t * t / (2 * ramp_s), t - ramp_s / 2)
+    xs = x + distance
+    change_s = rng.uniform(3.0, 5.0)
+    u = np.minimum(t / change_s, 1.0)
+    smooth = u * u * (3 - 2 * u)
+    y_now = float(ego.position[1])
+    y_keep = layout.lane_centre_y(lane, xs)
+    y_target = layout.lane_centre_y(target_lane, xs)
+    ys = np.where(target_lane == lane, y_keep, y_now + (y_target - y_now) * smooth)
+    return Plan(np.stack([xs, ys], axis=1), t, label=f"random lane {target_lane} at {target_speed:.1f} m/s")
+
+
+def _tracks(frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]], ids: np.ndarray):
+    """Dense (A, T, 5) states, (A, T) lanes and validity of ``ids`` over recorded frames."""
+    a, t = len(ids), len(frames)
+    states = np.zeros((a, t, 5))
+    lanes = np.full((a, t), -1, np.int8)
+    valid = np.zeros((a, t), bool)
+    slot = {int(v): i for i, v in enumerate(ids)}
+    for f, (fids, fstates, flanes) in enumerate(frames):
+        for row, vid in enumerate(fids.tolist()):
+            i = slot.get(vid)
+            if i is not None:
+                states[i, f], lanes[i, f], valid[i, f] = fstates[row], flanes[row], True
+    return states, lanes, valid
+
+
+def build_sample(scene: Scene, past, future, config: CollectConfig, seed: int, frame: int, branch: int,
+                 group: int, crashed: bool) -> dict[str, np.ndarray]:
+    """One sample from a Scene, the frames up to it (``past``) and the 25 after it (``future``)."""
+    a = config.max_agents
+    n = min(scene.num_agents, a)
+    ids = scene.ids[:n]
+    frames = past + future
+    t_now = len(past) - 1
+    states, lanes, valid = _tracks(frames, ids)
+    speed = np.hypot(states[..., 2], states[..., 3])
+    lateral, longitudinal = maneuver_labels(lanes, speed, valid, t_now, FRAME_HZ)
+
+    fut = np.zeros((a, FUTURE_FRAMES, 2), np.float32)
+    fut_mask = np.zeros((a, FUTURE_FRAMES), bool)
+    fut[:n] = states[:, t_now + 1:t_now + 1 + FUTURE_FRAMES, :2] - scene.origin
+    fut_mask[:n] = valid[:, t_now + 1:t_now + 1 + FUTURE_FRAMES]
+    fut[~fut_mask] = 0.0
+
+    def pad(array, fill=0):
+        out = np.full((a, *array.shape[1:]), fill, array.dtype)
+        out[:n] = array[:n]
+        return out
+
+    history_mask = pad(scene.history_mask, False)
+    current = scene.history[:n, -1]
+    lane_now = scene.lane[:n, -1].astype(int)
+    in_area = ((current[:, 0] <= config.area_ahead_m) & (current[:, 0] >= -config.area_behind_m)
+               & (np.abs(lane_now - lane_now[0]) <= config.area_lanes))
+    is_target = np.zeros(a, bool)
+    is_target[:n] = in_area & history_mask[:n].all(1) & fut_mask[:n].all(1) & (ids != EGO_ID)
+    return {
+        "origin": scene.origin,
+        "agent_id": pad(ids.astype(np.int64), -1),
+        "agent_mask": pad(np.ones(n, bool), False),
+        "is_target": is_target,
+        "history": pad(scene.history),
+        "history_mask": history_mask,
+        "lane": pad(scene.lane, -1),
+        "size": pad(np.stack([scene.length, scene.width], 1)),
+        "future": fut,
+        "future_mask": fut_mask,
+        "lateral_maneuver": pad(lateral),
+        "longitudinal_maneuver": pad(longitudinal),
+        "episode_seed": np.int64(seed),
+        "frame": np.int32(frame),
+        "branch": np.int16(branch),
+        "group": np.int64(group),
+        "branch_crashed": np.bool_(crashed),
+    }
+
+
+def _use_tracker(world: World) -> TrackingEgo:
+    """Swap the ego for a tracker at the same state (a branch's plans need one)."""
+    old = world.ego
+    if isinstance(old, TrackingEgo):
+        return old
+    ego = TrackingEgo(world.road, old.position.copy(), old.heading, old.speed, dt=world.dt)
+    world.road.vehicles[world.road.vehicles.index(old)] = ego
+    world.ego = ego
+    return ego
+
+
+def _roll_branch(world: World, plan: Plan) -> tuple[list, bool]:
+    """Run ``world`` 25 frames with the ego tracking ``plan``; frames recorded and whether anyone crashed."""
+    _use_tracker(world).follow(plan)
+    frames, crashed = [], False
+    for _ in range(FUTURE_FRAMES):
+        crashed |= bool(world.step_frame())
+        frames.append(world.vehicle_states())
+    return frames, crashed
+
+
+def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tuple[list[dict], list[float], int]:
+    """All samples of one episode, plus the counterfactual spread (m) per target and crashed-branch count.
+
+    The spread of a target at a branching state is the largest distance
+    between its positions at 5 s in two branches where nobody crashed.
+    """
+    rng = np.random.default_rng([seed, 7])
+    use_reference = rng.random() < config.reference_share
+    episode = Episode(scenario, seed, ego="idm" if use_reference else "tracker")
+    world = episode.world
+    frames = [world.vehicle_states()]
+    scenes = {0: world.scene()}
+    crash_frames: list[int] = []
+    branch_samples, spreads, crashed_branches = [], [], 0
+    next_plan_at = 0.0
+    while not episode.done:
+        t = world.frame
+        if t >= HISTORY_FRAMES - 1 and config.counterfactual and t % config.branch_every == 0:
+            out = _branches(world, frames, scenes[t], config, seed, rng)
+            branch_samples += out[0]
+            spreads += out[1]
+            crashed_branches += out[2]
+        if not use_reference and episode.time_s >= next_plan_at:
+            world.ego.follow(random_plan(world, rng))
+            next_plan_at = episode.time_s + rng.uniform(*config.replan_s)
+        if episode.step_frame():
+            crash_frames.append(world.frame)
+        frames.append(world.vehicle_states())
+        scenes[world.frame] = world.scene()
+
+    samples = []
+    last = len(frames) - 1
+    for t in range(HISTORY_FRAMES - 1, last - FUTURE_FRAMES + 1, config.stride):
+        crashed = any(t < c <= t + FUTURE_FRAMES for c in crash_frames)
+        samples.append(build_sample(scenes[t], frames[:t + 1], frames[t + 1:t + 1 + FUTURE_FRAMES], config,
+                                    seed, t, -1, _group(seed, t), crashed))
+    return samples + branch_samples, spreads, crashed_branches
+
+
+def _group(seed: int, frame: int) -> int:
+    return seed * 100_000 + frame
+
+
+def _branches(world: World, frames, scene: Scene, config: CollectConfig, seed: int, rng: np.random.Generator):
+    samples, finals, crashed_count = [], [], 0
+    for m in range(config.counterfactual):
+        branch = world.clone()
+        future, crashed = _roll_branch(branch, random_plan(branch, rng))
+        crashed_count += crashed
+        sample = build_sample(scene, frames, future, config, seed, world.frame, m, _group(seed, world.frame), crashed)
+        samples.append(sample)
+        if not crashed:
+            finals.append(np.where(sample["is_target"][:, None], sample["future"][:, -1], np.nan))
+    spreads = []
+    if len(finals) >= 2:
+        ends = np.stack(finals)  # (B, A, 2)
+        ends = ends[:, ~np.isnan(ends[..., 0]).any(0)]  # targets in every uncrashed branch
+        spreads = np.linalg.norm(ends[:, None] - ends[None], axis=-1).max(axis=(0, 1)).tolist()
+    return samples, spreads, crashed_count
+
+
+def stack_samples(samples: list[dict], max_agents: int) -> dict[str, np.ndarray]:
+    fields = sample_fields(max_agents)
+    return {name: np.stack([np.asarray(s[name], dtype=f.dtype) for s in samples]) if samples
+            else np.zeros((0, *f.shape), f.dtype) for name, f in fields.items()}
