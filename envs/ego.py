@@ -37,6 +37,7 @@ class TrackingEgo(Vehicle):
         self.dt = dt
         self.clock = 0.0
         self._plan_start = 0.0
+        self._plan_duration = 0.0
         self._ref_t = np.zeros(0)
         self._ref_pos = np.zeros((0, 2))
         self._ref_vel = np.zeros((0, 2))
@@ -46,14 +47,14 @@ class TrackingEgo(Vehicle):
     def follow(self, plan: Plan) -> None:
         """Start tracking ``plan`` from now; its times count from this instant."""
         self._plan_start = self.clock
+        self._plan_duration = plan.duration_s
         self._ref_t = np.arange(0.0, plan.duration_s + 3.0 + 1e-9, self.dt)
         self._ref_pos, self._ref_vel = densify(plan.waypoints, plan.times, self.position, self.velocity, self._ref_t)
 
-    def hold_lane(self, speed: float, duration_s: float = 5.0) -> Plan:
-        """A plan that keeps the current lateral position at a constant speed."""
-        times = np.arange(1.0, duration_s + 1e-9, 1.0)
-        waypoints = np.stack([self.position[0] + speed * times, np.full_like(times, self.position[1])], axis=1)
-        return Plan(waypoints, times, label="hold")
+    @property
+    def plan_expired(self) -> bool:
+        """Whether the clock has run past the last waypoint of the plan being followed."""
+        return self.clock - self._plan_start >= self._plan_duration - 1e-9
 
     def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         i = int(np.clip(round(t / self.dt), 0, len(self._ref_t) - 1))
@@ -61,7 +62,7 @@ class TrackingEgo(Vehicle):
 
     def act(self, action=None) -> None:
         if len(self._ref_t) == 0:
-            self.follow(self.hold_lane(self.speed))
+            raise RuntimeError("TrackingEgo has no plan: call follow(plan) first")
         t = self.clock - self._plan_start
         ref_pos, ref_vel = self._reference(t)
         ahead_pos, _ = self._reference(t + self.LOOKAHEAD_S)

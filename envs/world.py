@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.vehicle.objects import Obstacle
 
-from envs.ego import EGO_ID, ReferenceEgo, make_ego
+from envs.ego import EGO_ID, ReferenceEgo, TrackingEgo, make_ego
+from envs.plan import PLAN_TIMES, Plan
 from envs.road import LANE_WIDTH, MERGE_CONVERGE_END, RoadLayout, build_road
 from envs.scenarios import Scenario
 from envs.scene import FRAME_DT, FRAME_HZ, HistoryBuffer, Scene
@@ -37,6 +38,8 @@ class World:
         self.frame = 0
         self.ego = self._make_ego(ego_kind)
         self.road.vehicles.append(self.ego)
+        if isinstance(self.ego, TrackingEgo):
+            self.ego.follow(self.lane_keep_plan())
         self.traffic = TrafficWindow(scenario, self.layout, self.rng)
         self.traffic.populate(self.ego.position[0])
         self.collisions: list[Collision] = []
@@ -76,10 +79,18 @@ class World:
             return [("0", "1", n - 1), ("1", "2", n), ("2", "exit", 0)]
         return None
 
+    def lane_keep_plan(self, speed: float | None = None) -> Plan:
+        """A rough plan along the centre of the ego's lane at ``speed`` (default: its current speed)."""
+        speed = self.ego.speed if speed is None else speed
+        xs = self.ego.position[0] + speed * PLAN_TIMES
+        return Plan(np.stack([xs, self.layout.lane_centre_y(self.ego_lane, xs)], axis=1), PLAN_TIMES, label="keep")
+
     # --- stepping -----------------------------------------------------------------------------
     def step_frame(self) -> list[Collision]:
         """Advance one 5 Hz frame; returns the collisions that happened in it."""
         new: list[Collision] = []
+        if isinstance(self.ego, TrackingEgo) and self.ego.plan_expired:
+            self.ego.follow(self.lane_keep_plan())  # with no fresh plan, keep the lane
         for _ in range(self.ticks_per_frame):
             crashed_before = {id(v) for v in self.road.vehicles if v.crashed}
             self.road.act()
