@@ -4,7 +4,7 @@ Layout of a ``.citsim`` file (all integers little-endian)::
 
     b"CITSIMDS" | u32 format version
     chunk 0 | chunk 1 | ...          raw C-order arrays, field after field
-    footer                           UTF-8 JSON: fields, chunks, metadata
+    footer                           UTF-8 JSON: fields (in chunk order), chunks, metadata
     u64 footer length | b"CITSIMEND"
 
 Each chunk holds ``n`` samples of every field, back to back; the footer
@@ -137,7 +137,7 @@ class DatasetWriter:
                     self._flush(self._pending_count)
                 footer = json.dumps({
                     "format_version": FORMAT_VERSION,
-                    "fields": {k: {"dtype": f.dtype, "shape": list(f.shape)} for k, f in self.fields.items()},
+                    "fields": [{"name": k, "dtype": f.dtype, "shape": list(f.shape)} for k, f in self.fields.items()],
                     "chunks": self._chunks,
                     "n_samples": sum(c["n_samples"] for c in self._chunks),
                     "metadata": self.metadata,
@@ -181,10 +181,13 @@ class DatasetReader:
                 footer = json.loads(f.read(footer_len))
             except (UnicodeDecodeError, json.JSONDecodeError) as err:
                 raise DatasetError(f"{self.path}: corrupt footer ({err})") from None
-        self.metadata: dict = footer.get("metadata", {})
-        self.fields = {k: Field(v["dtype"], tuple(v["shape"])) for k, v in footer["fields"].items()}
-        self.chunks: list[dict] = footer["chunks"]
-        self.n_samples: int = footer["n_samples"]
+        try:
+            self.metadata: dict = footer.get("metadata", {})
+            self.fields = {f["name"]: Field(f["dtype"], tuple(f["shape"])) for f in footer["fields"]}  # file order
+            self.chunks: list[dict] = footer["chunks"]
+            self.n_samples: int = footer["n_samples"]
+        except (AttributeError, KeyError, TypeError) as err:
+            raise DatasetError(f"{self.path}: corrupt footer (missing or malformed {err})") from None
         stride = sum(f.sample_bytes for f in self.fields.values())
         end_of_data = size - tail - footer_len
         for i, chunk in enumerate(self.chunks):
