@@ -43,8 +43,9 @@ def random_plan(world: World, rng: np.random.Generator) -> Plan:
     ego, layout = world.ego, world.layout
     x, speed = float(ego.position[0]), float(ego.speed)
     lane = world.ego_lane
-    lanes = [k for k in (lane - 1, lane, lane + 1) if 0 <= k <= layout.main_lanes and layout.lane_exists(k, x + 3 * speed)]
-    target_lane = int(rng.choice(lanes if lanes else [lane]))
+    lanes = [lane] + [k for k in (lane - 1, lane + 1)
+                      if layout.lane_change_allowed(lane, k, x + speed) and layout.lane_change_allowed(lane, k, x + 3 * speed)]
+    target_lane = int(rng.choice(lanes))
     target_speed = float(np.clip(speed + rng.uniform(-8.0, 6.0), 0.0, 35.0))
     ramp_s = rng.uniform(2.0, 4.0)
     t = PLAN_TIMES

@@ -62,6 +62,16 @@ class RoadLayout:
             return self.side_lane_centre(x)
         return np.full_like(x, lane * LANE_WIDTH)
 
+    def lane_change_allowed(self, from_lane: int, to_lane: int, x: float) -> bool:
+        """Whether a vehicle at ``x`` may move between two adjacent lane numbers (ramps join only in their zone)."""
+        if abs(from_lane - to_lane) != 1 or not (self.lane_exists(from_lane, x) and self.lane_exists(to_lane, x)):
+            return False
+        if max(from_lane, to_lane) < self.main_lanes:
+            return True
+        if self.merge_lane_end_x is not None:
+            return MERGE_CONVERGE_END <= x < self.merge_lane_end_x
+        return self.exit_x is not None and self.exit_x[0] <= x <= self.exit_x[1]
+
     def lane_exists(self, lane: int, x: float) -> bool:
         """Whether lane number ``lane`` is drivable at ``x`` (used by candidate generation)."""
         if 0 <= lane < self.main_lanes:

@@ -1,0 +1,69 @@
+import numpy as np
+
+from citsim.cli import main as citsim
+from envs.collect import CollectConfig, collect_episode, stack_samples
+from envs.dataset import DatasetReader
+from envs.episode import Episode
+from envs.scenarios import builtin
+
+SHORT_MERGE = builtin("merge").with_overrides(duration_s=9.0)
+
+
+def scene_sequence(seed, ego):
+    episode = Episode(SHORT_MERGE, seed, ego=ego)
+    scenes = [episode.scene]
+    while not episode.done:
+        episode.step_frame()
+        scenes.append(episode.scene)
+    return scenes
+
+
+def test_same_seed_same_scene_sequence():
+    for ego in ("idm", "tracker"):
+        a, b = scene_sequence(4, ego), scene_sequence(4, ego)
+        assert len(a) == len(b) > 40
+        for sa, sb in zip(a, b):
+            np.testing.assert_array_equal(sa.ids, sb.ids)
+            assert sa.history.tobytes() == sb.history.tobytes() and sa.origin.tobytes() == sb.origin.tobytes()
+
+
+def test_other_seed_other_traffic():
+    a, b = scene_sequence(1, "idm"), scene_sequence(2, "idm")
+    assert a[-1].history.tobytes() != b[-1].history.tobytes()
+
+
+def test_dataset_bytes_identical_with_one_or_two_workers(tmp_path):
+    outs = []
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}.citsim"
+        assert citsim(["collect", "--scenario", "merge", "--episodes", "2", "--seed", "5", "--out", str(out),
+                       "--workers", str(workers), "--counterfactual", "2", "--branch-every", "20"]) == 0
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+    data = DatasetReader(tmp_path / "w1.citsim").read_all()
+    assert (data["branch"] == -1).any() and (data["branch"] >= 0).any()
+    targets = data["is_target"]
+    assert targets.any() and not targets[:, 0].any()  # the ego is never a target
+    assert data["history_mask"][targets].all() and data["future_mask"][targets].all()
+    np.testing.assert_allclose(data["history"][:, 0, -1, :2], 0.0)  # histories relative to the ego
+
+
+def test_branches_share_history_and_diverge_after():
+    config = CollectConfig(counterfactual=3, branch_every=20)
+    samples, spreads, _ = collect_episode(SHORT_MERGE, 11, config)
+    data = stack_samples(samples, config.max_agents)
+    branched = data["branch"] >= 0
+    groups = np.unique(data["group"][branched])
+    assert len(groups) >= 1
+    diverged = False
+    for group in groups:
+        members = np.flatnonzero(data["group"] == group)
+        assert len(members) >= 3
+        first = members[0]
+        for m in members[1:]:
+            assert data["history"][m].tobytes() == data["history"][first].tobytes()
+            np.testing.assert_array_equal(data["agent_id"][m], data["agent_id"][first])
+        ego_futures = data["future"][members, 0]
+        diverged |= np.ptp(ego_futures[:, -1], axis=0).max() > 1.0
+    assert diverged  # different plans, different ego futures
+    assert all(s >= 0.0 for s in spreads)
