@@ -93,10 +93,10 @@ BUILTINS: dict[str, Scenario] = {
         road="highway",
         description="dense four-lane highway for 40 s; the ego wants to drive faster than traffic and must overtake",
         duration_s=40.0,
-        vehicles_density=2.6,
+        vehicles_density=1.6,
         vehicles_count=32,
         traffic_mix={"idm": 0.5, "aggressive": 0.2, "defensive": 0.2, "yielding": 0.1},
-        traffic_speed_mps=(20.0, 24.0),
+        traffic_speed_mps=(19.0, 26.0),
         ego_target_speed_mps=30.0,
         ego_start_speed_mps=23.0,
         lanes_count=4,
@@ -105,9 +105,9 @@ BUILTINS: dict[str, Scenario] = {
     "exit": Scenario(
         name="exit",
         road="exit",
-        description="four-lane highway; the ego starts in the far lane and must take the exit through traffic",
+        description="four-lane highway; the ego starts three lanes from the exit lane and must take the exit through traffic",
         duration_s=25.0,
-        vehicles_density=2.6,
+        vehicles_density=1.6,
         vehicles_count=32,
         traffic_mix={"idm": 0.5, "aggressive": 0.2, "defensive": 0.2, "yielding": 0.1},
         traffic_speed_mps=(20.0, 25.0),
@@ -115,7 +115,7 @@ BUILTINS: dict[str, Scenario] = {
         ego_start_speed_mps=23.0,
         lanes_count=4,
         road_length_m=1000.0,
-        ego_start_lane=0,
+        ego_start_lane=1,
     ),
 }
 
