@@ -11,6 +11,9 @@ COMMANDS = {
     "scenarios": "citsim.commands.scenarios",
     "run": "citsim.commands.run",
     "collect": "citsim.commands.collect",
+    "train": "citsim.commands.train",
+    "eval": "citsim.commands.eval",
+    "convert": "citsim.commands.convert",
 }
 
 

@@ -1,0 +1,46 @@
+"""Convert NGSIM, highD or CS-LSTM/PiP .mat driving data into .citsim train/val/test files.
+
+Samples are ego-centred instants at 5 Hz (3 s history, 5 s future, metres),
+split 70/10/20 by ego vehicle as PiP does; see docs/real_data.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from citsim.data.convert import FORMATS, PAPER_SPLIT, convert, parse_split
+from citsim.data.mat import DEFAULT_HZ, UNITS
+from envs.dataset import DEFAULT_MAX_AGENTS
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--format", required=True, choices=FORMATS, help="input format")
+    parser.add_argument("inputs", nargs="+", type=Path, metavar="INPUT",
+                        help="NGSIM .txt files, highD NN_tracks.csv files or folders of them, or .mat files")
+    parser.add_argument("--out", required=True, type=Path,
+                        help="output path stem: writes OUT_train/_val/_test.citsim (OUT.citsim with --split none)")
+    parser.add_argument("--split", default=",".join(f"{f:g}" for f in PAPER_SPLIT),
+                        help="train,val,test fractions of each recording's vehicles, or 'none' (default: 0.7,0.1,0.2)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="shuffle vehicles with this seed before splitting (default: split by id order, as PiP)")
+    parser.add_argument("--max-agents", type=int, default=DEFAULT_MAX_AGENTS,
+                        help=f"agent slots per sample (default: {DEFAULT_MAX_AGENTS})")
+    parser.add_argument("--stride", type=int, default=1, help="sample every N-th 5 Hz frame (default: 1, every frame)")
+    parser.add_argument("--mat-unit", default="feet", choices=tuple(UNITS), help=".mat positions unit (default: feet)")
+    parser.add_argument("--mat-hz", type=float, default=DEFAULT_HZ, help=f".mat frame rate (default: {DEFAULT_HZ})")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+
+
+def main(args: argparse.Namespace) -> int:
+    summary = convert(args.format, args.inputs, args.out, split=parse_split(args.split), seed=args.seed,
+                      max_agents=args.max_agents, stride=args.stride, mat_unit=args.mat_unit, mat_hz=args.mat_hz)
+    log = sys.stderr if args.json else sys.stdout
+    for name, out in summary["outputs"].items():
+        print(f"{name}: {out['samples']} samples, {out['targets']} targets -> {out['path']}", file=log)
+    print(f"{summary['samples']} samples from {len(summary['recordings'])} recording(s)", file=log)
+    if args.json:
+        print(json.dumps(summary, indent=2, sort_keys=True))
+    return 0

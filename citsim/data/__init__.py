@@ -1,0 +1,1 @@
+"""Recorded driving data (NGSIM, highD, CS-LSTM/PiP .mat files) converted into citsim's dataset format."""

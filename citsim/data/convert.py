@@ -1,0 +1,145 @@
+"""Convert recorded driving data into ``.citsim`` files, split by vehicle as CS-LSTM and PiP split it.
+
+One recording is read, windowed and streamed into the output files at a
+time. The split is by ego vehicle, per recording: by default its vehicle
+ids in ascending order (NGSIM and highD number vehicles by their time of
+entry) are cut at 70 % and 80 %, as PiP's preprocessing does, so the test
+vehicles drive after the training ones; with a seed the ids are shuffled
+first. Outputs are ``OUT_train.citsim``, ``OUT_val.citsim`` and
+``OUT_test.citsim`` (or ``OUT.citsim`` without a split); each is written to a
+``.tmp`` file and renamed only when the whole conversion succeeded.
+"""
+
+from __future__ import annotations
+
+import sys
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from citsim.data import highd, mat, ngsim
+from citsim.data.tracks import ConvertError, Tracks
+from citsim.data.windows import AREA, CONTEXT_RANGE_M, frame_range, iter_samples
+from envs.dataset import DEFAULT_MAX_AGENTS, DatasetWriter, sample_fields
+from envs.scene import FRAME_HZ
+
+FORMATS = ("ngsim", "highd", "mat")
+SPLIT_NAMES = ("train", "val", "test")
+PAPER_SPLIT = (0.7, 0.1, 0.2)
+SUFFIX = ".citsim"
+
+
+def parse_split(text: str) -> tuple[float, float, float] | None:
+    """``"0.7,0.1,0.2"`` -> fractions (train, val, test); ``"none"`` -> None (one output file)."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        parts = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        parts = ()
+    if len(parts) != 3 or min(parts) < 0 or abs(sum(parts) - 1.0) > 1e-6:
+        raise ConvertError(f"--split {text!r}: give three non-negative fractions train,val,test summing to 1 "
+                           f"(e.g. 0.7,0.1,0.2), or 'none'")
+    return parts
+
+
+def output_paths(out: Path, split: Sequence[float] | None) -> dict[str, Path]:
+    """Output file per split name (``OUT_train.citsim``, ...), or ``{"all": OUT.citsim}``."""
+    stem = out.with_name(out.name[: -len(SUFFIX)]) if out.name.endswith(SUFFIX) else out
+    if split is None:
+        return {"all": stem.with_name(stem.name + SUFFIX)}
+    return {name: stem.with_name(f"{stem.name}_{name}{SUFFIX}") for name in SPLIT_NAMES}
+
+
+def split_vehicles(vehicles: np.ndarray, fractions: Sequence[float], seed: int | None, recording: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(sorted vehicle ids, split index of each): cut at the cumulative fractions of the id order."""
+    ids = np.unique(vehicles)
+    order = ids if seed is None else np.random.default_rng([seed, recording]).permutation(ids)
+    cuts = np.round(np.cumsum(fractions)[:-1] * len(ids)).astype(int)
+    split = np.searchsorted(cuts, np.arange(len(ids)), side="right")
+    rank = np.empty(len(ids), np.int64)
+    rank[np.searchsorted(ids, order)] = np.arange(len(ids))
+    return ids, split[rank]
+
+
+def _reader(fmt: str, mat_unit: str, mat_hz: float) -> Callable[[Path], Iterator[Tracks]]:
+    if fmt == "ngsim":
+        return ngsim.read
+    if fmt == "highd":
+        return highd.read
+    return lambda path: mat.read(path, unit=mat_unit, hz=mat_hz)
+
+
+def input_files(fmt: str, inputs: Sequence[Path]) -> list[Path]:
+    """The input files, checked to exist (highD folders expand to their NN_tracks.csv files)."""
+    if fmt not in FORMATS:
+        raise ConvertError(f"unknown format {fmt!r}; valid: {', '.join(FORMATS)}")
+    if not inputs:
+        raise ConvertError("no input files given")
+    for path in inputs:
+        if not path.exists():
+            raise ConvertError(f"{path}: no such file or folder")
+    if fmt == "highd":
+        return highd.find_recordings(list(inputs))
+    for path in inputs:
+        if not path.is_file():
+            raise ConvertError(f"{path}: not a file (give the {fmt} files themselves)")
+    return list(inputs)
+
+
+def convert(fmt: str, inputs: Sequence[Path], out: Path, split: Sequence[float] | None = PAPER_SPLIT,
+            seed: int | None = None, max_agents: int = DEFAULT_MAX_AGENTS, stride: int = 1,
+            mat_unit: str = "feet", mat_hz: float = mat.DEFAULT_HZ, progress: bool = True) -> dict:
+    """Convert ``inputs`` of format ``fmt`` into the split files; returns a summary."""
+    files = input_files(fmt, inputs)
+    if max_agents < 2:
+        raise ConvertError(f"max agents must be at least 2 (the ego and one target), got {max_agents}")
+    if stride < 1:
+        raise ConvertError(f"stride must be at least 1, got {stride}")
+    read = _reader(fmt, mat_unit, mat_hz)
+    paths = output_paths(out, split)
+    recordings: list[str] = []
+    metadata = {"source": fmt, "inputs": [str(p) for p in files], "recordings": recordings,
+                "split_fractions": None if split is None else list(split), "split_seed": seed,
+                "frame_hz": FRAME_HZ, "stride": stride, "target_ahead_m": AREA.area_ahead_m,
+                "target_behind_m": AREA.area_behind_m, "target_lanes": AREA.area_lanes,
+                "context_range_m": CONTEXT_RANGE_M,
+                "episode_seed": "index into metadata.recordings", "frame": "5 Hz frame index in the recording"}
+    counts = {name: {"samples": 0, "targets": 0} for name in paths}
+    with ExitStack() as stack:
+        writers = [stack.enter_context(DatasetWriter(path, sample_fields(max_agents), {**metadata, "split": name}))
+                   for name, path in paths.items()]
+        groups = 0
+        for i, path in enumerate(files):
+            for tracks in read(path):
+                index = len(recordings)
+                recordings.append(tracks.name)
+                ids, split_index = (None, None) if split is None else split_vehicles(tracks.vehicle, split, seed, index)
+                bar = tqdm(total=len(frame_range(tracks)), desc=f"[{i + 1}/{len(files)}] {Path(tracks.name).name}",
+                           unit="frame", file=sys.stderr, disable=not progress, leave=False)
+                for frames, batches in iter_samples(tracks, max_agents, index, stride):
+                    for batch in batches:
+                        n = len(batch["origin"])
+                        batch["group"] = np.arange(groups, groups + n)
+                        groups += n
+                        part = np.zeros(n, int) if split is None else split_index[np.searchsorted(ids, batch["agent_id"][:, 0])]
+                        for k, (name, writer) in enumerate(zip(paths, writers)):
+                            sel = part == k
+                            if sel.any():
+                                writer.append({key: value[sel] for key, value in batch.items()})
+                                counts[name]["samples"] += int(sel.sum())
+                                counts[name]["targets"] += int(batch["is_target"][sel].sum())
+                    bar.update(frames)
+                bar.close()
+        empty = [name for name, c in counts.items() if c["samples"] == 0]
+        if empty:
+            raise ConvertError(f"{', '.join(str(f) for f in files)}: no samples for the {' and '.join(empty)} "
+                               f"split(s): no ego with 3 s of history and 5 s of future has a target vehicle "
+                               f"(full history and future, within {AREA.area_ahead_m:g} m and {AREA.area_lanes} lane)"
+                               + ("" if split is None else "; give more vehicles or --split none"))
+    return {"format": fmt, "recordings": list(recordings), "samples": sum(c["samples"] for c in counts.values()),
+            "outputs": {name: {"path": str(paths[name]), **counts[name]} for name in paths}}
