@@ -87,13 +87,18 @@ class ConstantVelocity:
     def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
         plans = check_inputs(scene, plans)
         targets = default_targets(scene) if targets is None else np.asarray(targets)
-        k, n = len(plans), len(targets)
-        now = scene.history[targets, -1]  # (N, 5)
+        mean, sigma, rho, prob = self.forecast(scene.history[targets, -1])
+        k = len(plans)
+        return Prediction(targets, *(np.broadcast_to(a[None], (k, *a.shape)) for a in (mean, sigma, rho, prob)))
+
+    @classmethod
+    def forecast(cls, now: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Mean (N, M, F, 2), sigma, rho (N, M, F) and mode probabilities (N, M) from current states (N, 5)."""
+        n = len(now)
         t = (np.arange(1, FUTURE_FRAMES + 1) * FRAME_DT)[:, None]  # (F, 1)
         path = now[:, None, :2] + now[:, None, 2:4] * t  # (N, F, 2)
-        mean = np.broadcast_to(path[None, :, None], (k, n, NUM_MODES, FUTURE_FRAMES, 2)).astype(np.float32)
-        sigma = np.broadcast_to((MIN_SIGMA + self.SIGMA_GROWTH * t)[None, None, None],
-                                mean.shape).astype(np.float32)
-        prob = np.zeros((k, n, NUM_MODES), np.float32)
-        prob[..., mode_index(0, 0)] = 1.0
-        return Prediction(targets, mean, sigma, np.zeros(mean.shape[:-1], np.float32), prob)
+        mean = np.broadcast_to(path[:, None], (n, NUM_MODES, FUTURE_FRAMES, 2)).astype(np.float32)
+        sigma = np.broadcast_to((MIN_SIGMA + cls.SIGMA_GROWTH * t)[None, None], mean.shape).astype(np.float32)
+        prob = np.zeros((n, NUM_MODES), np.float32)
+        prob[:, mode_index(0, 0)] = 1.0
+        return mean, sigma, np.zeros(mean.shape[:-1], np.float32), prob

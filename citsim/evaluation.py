@@ -1,0 +1,161 @@
+"""Open-loop metrics of a predictor on a dataset file (the paper's protocol plus counterfactual tests).
+
+- RMSE (m) at 1..5 s of the most probable maneuver's mean;
+- NLL (nats) at 1..5 s of the truth under the full mixture (log-sum-exp over the 6 modes);
+- minADE / minFDE (m) over the 6 modes' means, and maneuver accuracy (most probable mode = true mode);
+- on counterfactual samples (``branch >= 0``; branches where someone crashed are left out): the reaction
+  error (ADE/FDE of the most probable mean on these branches, the ego plans that were not taken), and
+  the sensitivity error: for each target seen in two branches of one branching state, the mean
+  distance over frames between the predicted difference of its two responses and the true difference
+  (``cf_true_difference_m`` is the size of the true difference, the error of a predictor that ignores
+  the plan is about that).
+
+Each sample's own ego future is the plan (``rough=True``: passed through the 5 rough 1 Hz waypoints
+and densified, as the planner's plans are).
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from citsim.models.batch import ModelInput
+from citsim.models.gaussian import mixture_nll
+from citsim.models.network import ConditionalNet
+from citsim.predictors.base import ConstantVelocity, mode_index
+from citsim.training.data import Truth, make_batch
+from envs.plan import PLAN_TIMES, ROUGH_FRAME_INDEX
+
+HORIZONS_S = PLAN_TIMES.tolist()
+
+
+def cv_outputs(inp: ModelInput) -> dict[str, torch.Tensor]:
+    """The constant-velocity baseline's outputs in the networks' layout (K, T, ...)."""
+    ts, ta = inp.target_scene, inp.target_agent
+    now = np.zeros((len(ts), 5), np.float32)
+    now[:, :2] = inp.history[ts, ta, -1].numpy()
+    now[:, 2:4] = inp.velocity[ts, ta].numpy()
+    mean, sigma, rho, prob = ConstantVelocity.forecast(now)
+    with np.errstate(divide="ignore"):
+        logp = np.log(prob)
+    k = inp.num_plans
+    return {name: torch.from_numpy(np.ascontiguousarray(v))[None].expand(k, *v.shape) for name, v in
+            {"mean": mean, "sigma": sigma, "rho": rho, "mode_logp": logp}.items()}
+
+
+def outputs(model: ConditionalNet | str, inp: ModelInput) -> dict[str, torch.Tensor]:
+    if isinstance(model, str):
+        if model != "cv":
+            raise ValueError(f"only 'cv' is evaluated without a network, got {model!r}")
+        return cv_outputs(inp)
+    with torch.inference_mode():
+        return model(inp)
+
+
+class MetricSums:
+    """Running sums over batches; ``result()`` turns them into the report."""
+
+    def __init__(self):
+        self.sq = np.zeros(len(HORIZONS_S))
+        self.nll = np.zeros(len(HORIZONS_S))
+        self.targets = 0
+        self.samples = 0
+        self.min_ade = self.min_fde = self.correct = 0.0
+        self.cf_rows: list[tuple] = []  # (group, branch, agent id, predicted (25, 2), true (25, 2))
+
+    def update(self, out: dict[str, torch.Tensor], truth: Truth, meta: dict[str, np.ndarray]) -> None:
+        mean, logp = out["mean"][0], out["mode_logp"][0]
+        best = logp.argmax(-1)
+        rows = torch.arange(len(best))
+        best_mean = mean[rows, best]
+        err = torch.linalg.vector_norm(best_mean - truth.future, dim=-1)
+        self.sq += (err[:, ROUGH_FRAME_INDEX] ** 2).sum(0).numpy()
+        nll = mixture_nll(mean, out["sigma"][0], out["rho"][0], logp, truth.future)
+        self.nll += nll[:, ROUGH_FRAME_INDEX].sum(0).numpy()
+        mode_err = torch.linalg.vector_norm(mean - truth.future[:, None], dim=-1)  # (T, 6, 25)
+        self.min_ade += mode_err.mean(-1).min(-1).values.sum().item()
+        self.min_fde += mode_err[..., -1].min(-1).values.sum().item()
+        true_mode = torch.as_tensor(mode_index(truth.lateral.numpy(), truth.longitudinal.numpy()))
+        self.correct += (best == true_mode).sum().item()
+        self.targets += len(best)
+        cf = (meta["branch"] >= 0) & ~meta["branch_crashed"]
+        for i in np.nonzero(cf)[0]:
+            self.cf_rows.append((int(meta["group"][i]), int(meta["branch"][i]), int(meta["agent_id"][i]),
+                                 best_mean[i].numpy(), truth.future[i].numpy()))
+
+    def counterfactual(self) -> dict:
+        if not self.cf_rows:
+            return {}
+        pred = np.stack([r[3] for r in self.cf_rows])
+        true = np.stack([r[4] for r in self.cf_rows])
+        err = np.linalg.norm(pred - true, axis=-1)
+        out = {"cf_targets": len(self.cf_rows), "cf_reaction_ade_m": float(err.mean()),
+               "cf_reaction_fde_m": float(err[:, -1].mean())}
+        by_target: dict[tuple[int, int], list[int]] = {}
+        for i, (group, _, agent, _, _) in enumerate(self.cf_rows):
+            by_target.setdefault((group, agent), []).append(i)
+        pairs = np.array([p for rows in by_target.values() for p in itertools.combinations(rows, 2)], np.int64)
+        if len(pairs):
+            d_pred = pred[pairs[:, 0]] - pred[pairs[:, 1]]
+            d_true = true[pairs[:, 0]] - true[pairs[:, 1]]
+            out.update(cf_pairs=len(pairs),
+                       cf_sensitivity_error_m=float(np.linalg.norm(d_pred - d_true, axis=-1).mean()),
+                       cf_true_difference_m=float(np.linalg.norm(d_true, axis=-1).mean()))
+        return out
+
+    def result(self) -> dict:
+        n = max(self.targets, 1)
+        return {
+            "n_samples": self.samples,
+            "n_targets": self.targets,
+            "horizons_s": HORIZONS_S,
+            "rmse_m": np.sqrt(self.sq / n).tolist(),
+            "nll": (self.nll / n).tolist(),
+            "min_ade_m": self.min_ade / n,
+            "min_fde_m": self.min_fde / n,
+            "maneuver_accuracy": self.correct / n,
+            **self.counterfactual(),
+        }
+
+
+def evaluate(model: ConditionalNet | str, arrays: dict[str, np.ndarray], rough: bool,
+             batch_size: int = 64, progress: bool = False) -> dict:
+    """Metrics of ``model`` (a network or "cv") on sample arrays (see ``training.data.load_samples``)."""
+    sums = MetricSums()
+    n = len(arrays["origin"])
+    starts = range(0, n, batch_size)
+    for start in tqdm(starts, desc="eval", unit="batch", file=sys.stderr, disable=not progress):
+        idx = np.arange(start, min(start + batch_size, n))
+        inp, truth = make_batch(arrays, idx, rough)
+        if len(inp.target_scene) == 0:
+            continue
+        sample = idx[inp.target_scene.numpy()]
+        meta = {"branch": arrays["branch"][sample], "branch_crashed": arrays["branch_crashed"][sample],
+                "group": arrays["group"][sample],
+                "agent_id": arrays["agent_id"][sample, inp.target_agent.numpy()]}
+        sums.update(outputs(model, inp), truth, meta)
+        sums.samples += len(idx)
+    if sums.targets == 0:
+        raise ValueError("no target with a complete future to evaluate")
+    return sums.result()
+
+
+def markdown_table(results: list[dict]) -> str:
+    """The paper-style table: RMSE / NLL per horizon, then the summary and counterfactual figures."""
+    head = "| model | plan | " + " | ".join(f"{h:g} s RMSE/NLL" for h in HORIZONS_S) + " |"
+    lines = [head, "|" + "---|" * (2 + len(HORIZONS_S))]
+    for r in results:
+        cells = " | ".join(f"{a:.2f}/{b:.2f}" for a, b in zip(r["rmse_m"], r["nll"]))
+        lines.append(f"| {r['model']} | {r.get('plan', '')} | {cells} |")
+    lines += ["", "| model | plan | minADE (m) | minFDE (m) | maneuver acc. | CF reaction ADE (m) "
+              "| CF sensitivity err. (m) | CF true diff. (m) |", "|" + "---|" * 8]
+    fmt = lambda r, k, f="{:.2f}": f.format(r[k]) if k in r else "-"  # noqa: E731
+    for r in results:
+        lines.append(f"| {r['model']} | {r.get('plan', '')} | {fmt(r, 'min_ade_m')} | {fmt(r, 'min_fde_m')} "
+                     f"| {fmt(r, 'maneuver_accuracy', '{:.1%}')} | {fmt(r, 'cf_reaction_ade_m')} "
+                     f"| {fmt(r, 'cf_sensitivity_error_m')} | {fmt(r, 'cf_true_difference_m')} |")
+    return "\n".join(lines)

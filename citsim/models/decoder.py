@@ -1,0 +1,86 @@
+"""The Intention Fusion Decoder's heads: maneuver probabilities and per-mode Gaussian trajectories.
+
+Lateral (keep, left, right) and longitudinal (normal, brake) softmax heads
+give the mode probabilities p(lat) * p(lon) (mode m = lat * 2 + lon). For
+each of the 6 modes the intention vector plus the maneuver's one-hot codes
+is the constant input of an LSTM (128 units) whose outputs are per-frame
+displacements (metres) and the Gaussian spread of every frame. The mean is
+the current position plus the cumulative sum of the displacements; each
+displacement is the network's output added to the current-velocity step (a
+constant-velocity prior, so that an untrained residual already extrapolates
+the track). sigma = MIN_SIGMA + exp(.), rho = RHO_MAX * tanh(.).
+
+Speed: the LSTM's input is the same at every step, so its input gates are
+computed once per target (plus one vector per maneuver code), and each LSTM
+step emits ``frames_per_step`` frames (default 5: one step per second,
+5 Hz outputs; 1 = one step per frame as in CS-LSTM/PiP). With 9 plans x 20
+targets x 6 modes = 1080 sequences, 25 steps of a 128-unit LSTM alone cost
+about 90 ms on this CPU, 5 steps fit the planner's 30 ms budget.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from citsim.predictors.base import MIN_SIGMA, NUM_MODES
+from envs.dataset import LATERAL_MANEUVERS, LONGITUDINAL_MANEUVERS
+from envs.scene import FRAME_DT, FUTURE_FRAMES
+
+RHO_MAX = 0.99  # keeps 1 - rho^2 away from zero
+N_LAT, N_LON = len(LATERAL_MANEUVERS), len(LONGITUDINAL_MANEUVERS)
+GAUSS_PARAMS = 5  # dx, dy, log sigma x, log sigma y, atanh-ish rho
+
+
+def mode_codes() -> torch.Tensor:
+    """(6, 5) one-hot lateral code followed by one-hot longitudinal code, mode m = lat * 2 + lon."""
+    m = torch.arange(NUM_MODES)
+    return torch.cat([nn.functional.one_hot(m // N_LON, N_LAT), nn.functional.one_hot(m % N_LON, N_LON)], 1).float()
+
+
+class ManeuverDecoder(nn.Module):
+    def __init__(self, in_dim: int, hidden: int = 128, frames_per_step: int = 5):
+        super().__init__()
+        if FUTURE_FRAMES % frames_per_step:
+            raise ValueError(f"frames_per_step {frames_per_step} does not divide {FUTURE_FRAMES} frames")
+        self.hidden = hidden
+        self.steps = FUTURE_FRAMES // frames_per_step
+        self.lateral = nn.Linear(in_dim, N_LAT)
+        self.longitudinal = nn.Linear(in_dim, N_LON)
+        self.gates_in = nn.Linear(in_dim, 4 * hidden)
+        self.gates_code = nn.Linear(N_LAT + N_LON, 4 * hidden, bias=False)
+        self.gates_hidden = nn.Linear(hidden, 4 * hidden, bias=False)
+        self.out = nn.Linear(hidden, frames_per_step * GAUSS_PARAMS)
+        self.register_buffer("codes", mode_codes(), persistent=False)
+
+    def _run_lstm(self, gates_in: torch.Tensor) -> torch.Tensor:
+        """(B, 4H) constant input gates -> hidden states (steps, B, H)."""
+        h = gates_in.new_zeros(gates_in.shape[0], self.hidden)
+        c = torch.zeros_like(h)
+        states = []
+        for _ in range(self.steps):
+            i, f, g, o = (gates_in + self.gates_hidden(h)).chunk(4, 1)
+            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+            h = torch.sigmoid(o) * torch.tanh(c)
+            states.append(h)
+        return torch.stack(states)
+
+    def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
+        """z (B, in_dim); position, velocity (B, 2) now -> mean (B, 6, 25, 2), sigma, rho, mode_logp (B, 6)."""
+        b = z.shape[0]
+        lat = torch.log_softmax(self.lateral(z), -1)
+        lon = torch.log_softmax(self.longitudinal(z), -1)
+        mode_logp = (lat[:, :, None] + lon[:, None, :]).reshape(b, NUM_MODES)
+        gates = self.gates_in(z)[:, None] + self.gates_code(self.codes)[None]  # (B, 6, 4H)
+        h = self._run_lstm(gates.reshape(b * NUM_MODES, -1))  # (steps, B*6, H)
+        o = self.out(h).view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
+        o = o.permute(1, 2, 0, 3, 4).reshape(b, NUM_MODES, FUTURE_FRAMES, GAUSS_PARAMS)
+        step = o[..., :2] + (velocity * FRAME_DT)[:, None, None]
+        return {
+            "mean": position[:, None, None] + torch.cumsum(step, dim=2),
+            "sigma": MIN_SIGMA + torch.exp(o[..., 2:4]),
+            "rho": RHO_MAX * torch.tanh(o[..., 4]),
+            "mode_logp": mode_logp,
+            "lat_logp": lat,
+            "lon_logp": lon,
+        }

@@ -1,0 +1,202 @@
+"""One configurable network: CiT, its ablation variants 1-5, PiP and CS-LSTM are settings of it.
+
+Forward pass for T targets and K ego plans (outputs batched as K x T):
+
+1. Track encoders (1D-CNN + LSTM, separate weights per role): the target's
+   history, every neighbour's history, and the ego plan, each relative to
+   its own reference (a history to the vehicle's current position, the plan
+   to the target's constant-velocity path, so it encodes how the plan closes
+   in on the target). Histories are encoded once and reused for all K plans.
+2. Intention graphs: neighbour encodings in the target-centric grid at their
+   current positions (current domain, V^c, one per target), the plan encoding
+   at the ego's current position (future domain, V^f, one per plan x target);
+   convolutional social pooling gives D = 16 channels on 9 x 5 cells, and the
+   target encoding, mapped by a linear layer to one 9 x 5 plane, is the
+   (D+1)-th channel (``intention_channel``).
+3. Interaction: "cross" (the paper's ICD: M~c = F(Mc, Mf, Mf), M~f = F(Mf, Mc,
+   Mc)), "self" (Variant 4: each domain's queries attend to both domains'
+   tokens, same parameters) or "none" (flattened graphs), giving I.
+4. Intention Influence Evaluation (``use_iie``): s_c = [flat V^c, xi_tar],
+   s_f = [flat V^f, xi_tar], (beta1, beta2) = softmax(FC([s_c, s_f])),
+   G = [beta1 s_c, beta2 s_f]; Z = [xi_tar, I, G] -> FC -> 64.
+5. Fusion (``use_fusion``): every target's Z at its position in the
+   ego-centric grid (one grid per scene x plan), the fusion FCN, and the
+   target's own cell read back and appended: Z+ = [Z, fused].
+6. Maneuver heads and the LSTM (128) Gaussian decoder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import torch
+from torch import nn
+
+from citsim.models.attention import DomainTransform
+from citsim.models.batch import FUTURE_TIMES, ModelInput
+from citsim.models.decoder import ManeuverDecoder
+from citsim.models.encoders import TrackEncoder, leaky
+from citsim.models.fusion import FusionFCN
+from citsim.models.grid import gather_from_grid, scatter_to_grid
+from citsim.models.social import SocialPooling
+
+INTERACTIONS = ("none", "self", "cross")
+
+
+class SpecError(ValueError):
+    """A model specification is inconsistent or names unknown settings."""
+
+
+@dataclass(frozen=True)
+class NetSpec:
+    use_current: bool = True  # info(c): neighbours' histories, target-centric grid
+    use_future: bool = True  # info(f): the ego plan, target-centric grid
+    interaction: str = "cross"  # "none" | "self" (Variant 4) | "cross" (ICD)
+    use_iie: bool = True  # Intention Influence Evaluation
+    use_fusion: bool = True  # ego-centric grid + FCN
+    intention_channel: bool = True  # target encoding as the graphs' (D+1)-th channel (CiT); PiP has none
+    conv_dim: int = 32
+    enc_dim: int = 64
+    grid_embed: int = 32
+    grid_dim: int = 16
+    pool_rows: int = 3
+    attn_dim: int = 32
+    heads: int = 2
+    trans_dim: int = 16
+    intention_dim: int = 64
+    dec_hidden: int = 128
+    frames_per_step: int = 5  # decoder LSTM steps emit this many frames each (1 = one step per frame)
+
+    def __post_init__(self):
+        if self.interaction not in INTERACTIONS:
+            raise SpecError(f"interaction {self.interaction!r} unknown; valid: {', '.join(INTERACTIONS)}")
+        both = self.use_current and self.use_future
+        if self.interaction != "none" and not both:
+            raise SpecError(f"interaction {self.interaction!r} needs both use_current and use_future")
+        if self.use_iie and not both:
+            raise SpecError("use_iie needs both use_current and use_future")
+
+    @property
+    def conditional(self) -> bool:
+        return self.use_future
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> NetSpec:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise SpecError(f"unknown model setting(s) {unknown}; valid: {', '.join(sorted(known))}")
+        return cls(**values)
+
+
+def _tokens(graph: torch.Tensor) -> torch.Tensor:
+    """(B, C, H, W) -> (B, HW, C): one token per cell."""
+    return graph.flatten(2).transpose(1, 2)
+
+
+class ConditionalNet(nn.Module):
+    def __init__(self, spec: NetSpec):
+        super().__init__()
+        self.spec = s = spec
+        self.target_encoder = TrackEncoder(s.conv_dim, s.enc_dim)
+        n_graphs = int(s.use_current) + int(s.use_future)
+        pool = SocialPooling(s.enc_dim, s.grid_embed, s.grid_dim, s.pool_rows)
+        self.graph_shape = (pool.out_rows, pool.out_cells // pool.out_rows)
+        channels = s.grid_dim + int(s.intention_channel)
+        graph_size = pool.out_cells * channels
+        if s.use_current:
+            self.neighbour_encoder = TrackEncoder(s.conv_dim, s.enc_dim)
+            self.current_pool = pool
+            self.current_channel = nn.Linear(s.enc_dim, pool.out_cells) if s.intention_channel else None
+        if s.use_future:
+            self.plan_encoder = TrackEncoder(s.conv_dim, s.enc_dim)
+            self.future_pool = SocialPooling(s.enc_dim, s.grid_embed, s.grid_dim, s.pool_rows)
+            self.future_channel = nn.Linear(s.enc_dim, pool.out_cells) if s.intention_channel else None
+        if s.interaction == "none":
+            interaction_size = n_graphs * graph_size
+        else:
+            self.to_current = DomainTransform(channels, s.attn_dim, s.heads, s.trans_dim)
+            self.to_future = DomainTransform(channels, s.attn_dim, s.heads, s.trans_dim)
+            interaction_size = 2 * pool.out_cells * s.trans_dim
+        context_size = graph_size + s.enc_dim
+        if s.use_iie:
+            self.influence = nn.Linear(2 * context_size, 2)
+        z_size = s.enc_dim + interaction_size + (2 * context_size if s.use_iie else 0)
+        self.intention = nn.Linear(z_size, s.intention_dim)
+        self.fusion = FusionFCN(s.intention_dim) if s.use_fusion else None
+        self.decoder = ManeuverDecoder(s.intention_dim * (2 if s.use_fusion else 1), s.dec_hidden, s.frames_per_step)
+
+    def _with_channel(self, graph: torch.Tensor, channel: nn.Linear | None, xi: torch.Tensor) -> torch.Tensor:
+        if channel is None:
+            return graph
+        return torch.cat([graph, channel(xi).view(-1, 1, *self.graph_shape)], 1)
+
+    def _current_graph(self, inp: ModelInput, own: torch.Tensor, now: torch.Tensor, xi_tar: torch.Tensor):
+        """V^c (T, C, H', W'): neighbours (everyone but the target, the ego included) around each target."""
+        ts, ta = inp.target_scene, inp.target_agent
+        n_targets, n_slots = len(ts), inp.agent_mask.shape[1]
+        mask = inp.agent_mask
+        enc = own.new_zeros(*mask.shape, self.spec.enc_dim)
+        enc[mask] = self.neighbour_encoder(own[mask])
+        valid = mask[ts] & (torch.arange(n_slots)[None] != ta[:, None])
+        rel = now[ts] - now[ts, ta][:, None]
+        grid_id = torch.arange(n_targets)[:, None].expand(n_targets, n_slots)
+        graph = self.current_pool(enc[ts].reshape(n_targets * n_slots, -1), grid_id.reshape(-1),
+                                  rel.reshape(-1, 2), valid.reshape(-1), n_targets)
+        return self._with_channel(graph, self.current_channel, xi_tar)
+
+    def _future_graph(self, inp: ModelInput, now: torch.Tensor, k: int, xi_tar: torch.Tensor):
+        """V^f (K*T, C, H', W'): each plan, relative to the target's constant-velocity path, at the ego's cell."""
+        ts, ta = inp.target_scene, inp.target_agent
+        tar_pos, tar_vel = now[ts, ta], inp.velocity[ts, ta]
+        times = torch.as_tensor(FUTURE_TIMES, dtype=tar_pos.dtype)
+        cv_path = tar_pos[:, None] + tar_vel[:, None] * times[:, None]  # (T, 25, 2)
+        rel_plan = inp.plans[ts, :k].transpose(0, 1) - cv_path[None]  # (K, T, 25, 2)
+        n = k * len(ts)
+        xi_ego = self.plan_encoder(rel_plan.reshape(n, *rel_plan.shape[2:]))
+        ego_rel = (now[ts, 0] - tar_pos).repeat(k, 1)
+        graph = self.future_pool(xi_ego, torch.arange(n), ego_rel, torch.ones(n, dtype=torch.bool), n)
+        return self._with_channel(graph, self.future_channel, xi_tar.repeat(k, 1))
+
+    def forward(self, inp: ModelInput) -> dict[str, torch.Tensor]:
+        """Outputs shaped (K, T, ...): mean (K, T, 6, 25, 2), sigma, rho (K, T, 6, 25), mode_logp (K, T, 6)."""
+        s = self.spec
+        k = inp.num_plans if s.conditional else 1
+        ts, ta = inp.target_scene, inp.target_agent
+        n_targets = len(ts)
+        now = inp.history[..., -1, :]
+        own = inp.history - now[..., None, :]
+        xi_tar = self.target_encoder(own[ts, ta])
+        xi = xi_tar.repeat(k, 1)
+        graphs = []
+        if s.use_current:
+            vc = self._current_graph(inp, own, now, xi_tar)
+            graphs.append(vc[None].expand(k, *vc.shape).reshape(k * n_targets, *vc.shape[1:]))
+        if s.use_future:
+            graphs.append(self._future_graph(inp, now, k, xi_tar))
+        parts = [xi]
+        if s.interaction == "none":
+            parts += [g.flatten(1) for g in graphs]
+        else:
+            mc, mf = _tokens(graphs[0]), _tokens(graphs[1])
+            keys_c, keys_f = (mf, mc) if s.interaction == "cross" else ((joint := torch.cat([mc, mf], 1)), joint)
+            parts += [self.to_current(mc, keys_c).flatten(1), self.to_future(mf, keys_f).flatten(1)]
+        if s.use_iie:
+            sc, sf = (torch.cat([g.flatten(1), xi], 1) for g in graphs)
+            beta = torch.softmax(self.influence(torch.cat([sc, sf], 1)), -1)
+            parts += [beta[:, :1] * sc, beta[:, 1:] * sf]
+        z = leaky(self.intention(torch.cat(parts, 1)))
+        tar_pos = now[ts, ta].repeat(k, 1)
+        if self.fusion is not None:
+            grid_id = (torch.arange(k)[:, None] * inp.agent_mask.shape[0] + ts[None]).reshape(-1)
+            grid = scatter_to_grid(z, grid_id, tar_pos, torch.ones(len(z), dtype=torch.bool),
+                                   k * inp.agent_mask.shape[0])
+            z = torch.cat([z, gather_from_grid(self.fusion(grid), grid_id, tar_pos)], 1)
+        out = self.decoder(z, tar_pos, inp.velocity[ts, ta].repeat(k, 1))
+        out = {name: v.view(k, n_targets, *v.shape[1:]) for name, v in out.items()}
+        if k != inp.num_plans:  # marginal model: the same answer for every plan
+            out = {name: v.expand(inp.num_plans, *v.shape[1:]) for name, v in out.items()}
+        return out

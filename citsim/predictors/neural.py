@@ -1,0 +1,35 @@
+"""The planner-facing adapter of a neural network: ``Predictor.predict`` in one batched call."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from citsim.models.batch import densify_plans, make_input
+from citsim.models.network import ConditionalNet
+from citsim.predictors.base import Prediction, check_inputs, default_targets
+from envs.scene import Scene
+
+
+class NeuralPredictor:
+    """Wraps a ``ConditionalNet``: densifies the rough plans, predicts all K plans x N targets at once."""
+
+    def __init__(self, name: str, net: ConditionalNet):
+        self.name = name
+        self.net = net.eval()
+        self.conditional = net.spec.conditional
+
+    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
+        plans = check_inputs(scene, plans)
+        targets = default_targets(scene) if targets is None else np.asarray(targets, dtype=np.int64).reshape(-1)
+        if np.any((targets < 0) | (targets >= scene.num_agents)):
+            raise ValueError(f"targets {targets.tolist()} out of range for a scene of {scene.num_agents} agents")
+        if not np.all(scene.history_mask[targets, -1]):
+            raise ValueError(f"targets {targets[~scene.history_mask[targets, -1]].tolist()} are not tracked now")
+        dense = densify_plans(plans, scene.history[0, -1, 2:4])
+        inp = make_input(scene.history[None], scene.history_mask[None], np.ones((1, scene.num_agents), bool),
+                         np.zeros(len(targets), np.int64), targets, dense[None])
+        with torch.inference_mode():
+            out = self.net(inp)
+        return Prediction(targets, out["mean"].numpy(), out["sigma"].numpy(), out["rho"].numpy(),
+                          out["mode_logp"].exp().numpy())

@@ -1,0 +1,1 @@
+"""Training the neural predictors: data batches, losses, the loop, checkpoints."""

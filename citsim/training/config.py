@@ -1,0 +1,86 @@
+"""Training configuration files (TOML): which model, and how to train it.
+
+    [model]
+    name = "cit"            # cit, cit_v1..cit_v5, pip, cslstm
+    [model.spec]            # optional overrides of the named model's NetSpec fields
+    frames_per_step = 5
+    [train]                 # every key optional, defaults below
+    seed = 0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from citsim.models.network import NetSpec
+from citsim.models.specs import model_spec
+
+
+class ConfigError(ValueError):
+    """A training config file is missing, malformed or names unknown keys."""
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    seed: int = 0
+    batch_size: int = 32  # samples (scenes) per step; each has several targets
+    learning_rate: float = 1e-3
+    mse_epochs: int = 2  # pre-training on the true maneuver's mean
+    nll_epochs: int = 10  # then NLL of the true maneuver + maneuver cross-entropy
+    grad_clip: float = 10.0
+    patience: int = 3  # NLL epochs without a better validation NLL before stopping
+    rough_prob: float = 0.5  # share of training plans passed through the rough 1 Hz waypoints
+    threads: int = 1
+    max_minutes: float = 15.0  # stop after the epoch that passes this
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    model: str
+    spec: NetSpec
+    train: TrainSettings = field(default_factory=TrainSettings)
+
+    def to_dict(self) -> dict:
+        return {"model": self.model, "spec": self.spec.to_dict(), "train": dataclasses.asdict(self.train)}
+
+
+def _settings(path: Path, table: dict) -> TrainSettings:
+    known = {f.name: f for f in fields(TrainSettings)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ConfigError(f"{path}: unknown [train] key(s) {unknown}; valid: {', '.join(known)}")
+    for key, value in table.items():
+        expected = {"int": int, "float": (int, float)}[known[key].type]
+        if isinstance(value, bool) or not isinstance(value, expected):
+            raise ConfigError(f"{path}: [train] {key} must be {known[key].type}, got {value!r}")
+    settings = TrainSettings(**table)
+    if settings.batch_size < 1 or settings.threads < 1 or settings.mse_epochs < 0 or settings.nll_epochs < 0:
+        raise ConfigError(f"{path}: [train] batch_size and threads must be >= 1, epochs >= 0")
+    return settings
+
+
+def load_config(path: str | Path) -> TrainConfig:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file")
+    try:
+        doc = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML ({err})") from None
+    unknown = sorted(set(doc) - {"model", "train"})
+    if unknown:
+        raise ConfigError(f"{path}: unknown table(s) {unknown}; valid: model, train")
+    model = doc.get("model", {})
+    if "name" not in model:
+        raise ConfigError(f"{path}: [model] name is required")
+    extra = sorted(set(model) - {"name", "spec"})
+    if extra:
+        raise ConfigError(f"{path}: unknown [model] key(s) {extra}; valid: name, spec")
+    try:
+        spec = NetSpec.from_dict({**model_spec(model["name"]).to_dict(), **model.get("spec", {})})
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{path}: [model] {err}") from None
+    return TrainConfig(model["name"], spec, _settings(path, doc.get("train", {})))

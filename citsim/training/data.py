@@ -1,0 +1,53 @@
+"""Sample arrays -> training batches: model input with the ego's true (or roughened) future, and the truth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from citsim.models.batch import ModelInput, model_input, roughen
+from envs.dataset import DatasetReader
+
+
+@dataclass(frozen=True)
+class Truth:
+    future: torch.Tensor  # (T, 25, 2)
+    future_mask: torch.Tensor  # (T, 25) bool
+    lateral: torch.Tensor  # (T,) long
+    longitudinal: torch.Tensor  # (T,) long
+
+
+def load_samples(path) -> dict[str, np.ndarray]:
+    """All samples of a ``.citsim`` file whose ego future is complete and that have a target."""
+    arrays = DatasetReader(path).read_all()
+    usable = arrays["future_mask"][:, 0].all(1) & (arrays["is_target"] & arrays["agent_mask"]).any(1)
+    if not usable.any():
+        raise ValueError(f"{path}: no sample has a complete ego future and a target")
+    return {name: a[usable] for name, a in arrays.items()}
+
+
+def target_mask(arrays: dict[str, np.ndarray], idx: np.ndarray) -> np.ndarray:
+    """Targets with a complete future (the only ones a loss or metric can use)."""
+    return arrays["is_target"][idx] & arrays["agent_mask"][idx] & arrays["future_mask"][idx].all(-1)
+
+
+def make_batch(arrays: dict[str, np.ndarray], idx: np.ndarray, rough: np.ndarray | bool) -> tuple[ModelInput, Truth]:
+    """Batch of samples ``idx``; the ego's future is passed through a rough 1 Hz plan where ``rough``."""
+    ego_future = arrays["future"][idx, 0].astype(np.float64)
+    start_velocity = arrays["history"][idx, 0, -1, 2:4].astype(np.float64)
+    rough = np.broadcast_to(np.asarray(rough, bool), (len(idx),))
+    plans = np.where(rough[:, None, None], roughen(ego_future, start_velocity), ego_future)
+    mask = target_mask(arrays, idx)
+    inp = model_input(arrays["history"][idx], arrays["history_mask"][idx], arrays["agent_mask"][idx], mask,
+                      plans[:, None])
+    s, a = inp.target_scene.numpy(), inp.target_agent.numpy()
+    sample = idx[s]
+    truth = Truth(
+        future=torch.from_numpy(arrays["future"][sample, a].astype(np.float32)),
+        future_mask=torch.from_numpy(arrays["future_mask"][sample, a]),
+        lateral=torch.from_numpy(arrays["lateral_maneuver"][sample, a].astype(np.int64)),
+        longitudinal=torch.from_numpy(arrays["longitudinal_maneuver"][sample, a].astype(np.int64)),
+    )
+    return inp, truth

@@ -1,0 +1,35 @@
+"""Training losses (PiP's recipe): MSE of the true maneuver's mean, then its NLL plus maneuver cross-entropy."""
+
+from __future__ import annotations
+
+import torch
+from torch.nn import functional as F
+
+from citsim.models.gaussian import bivariate_nll
+from citsim.training.data import Truth
+from envs.dataset import LONGITUDINAL_MANEUVERS
+
+
+def true_mode(out: dict[str, torch.Tensor], truth: Truth) -> dict[str, torch.Tensor]:
+    """The first plan's outputs of each target's true maneuver: mean (T, 25, 2), sigma, rho."""
+    mode = truth.lateral * len(LONGITUDINAL_MANEUVERS) + truth.longitudinal
+    pick = lambda v: v[0, torch.arange(len(mode)), mode]  # noqa: E731
+    return {"mean": pick(out["mean"]), "sigma": pick(out["sigma"]), "rho": pick(out["rho"])}
+
+
+def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    return (values * mask).sum() / mask.sum().clamp_min(1)
+
+
+def mse_loss(out: dict[str, torch.Tensor], truth: Truth) -> torch.Tensor:
+    """Mean squared position error (m^2) of the true maneuver's mean, over valid frames."""
+    m = true_mode(out, truth)
+    return _masked_mean(((m["mean"] - truth.future) ** 2).sum(-1), truth.future_mask)
+
+
+def nll_loss(out: dict[str, torch.Tensor], truth: Truth) -> torch.Tensor:
+    """NLL (nats per frame) of the truth under the true maneuver, plus both maneuver cross-entropies."""
+    m = true_mode(out, truth)
+    nll = _masked_mean(bivariate_nll(m["mean"], m["sigma"], m["rho"], truth.future), truth.future_mask)
+    ce = F.nll_loss(out["lat_logp"][0], truth.lateral) + F.nll_loss(out["lon_logp"][0], truth.longitudinal)
+    return nll + ce
