@@ -27,6 +27,8 @@ def _explain(path: Path, lines: list[tuple[int, str]], names: Sequence[str], del
             np.loadtxt([text], delimiter=delimiter, comments=None, ndmin=2)
         except ValueError:
             for name, value in zip(names, fields):
+                if not value:
+                    return ConvertError(f"{path}: row {number}: field {name} is empty")
                 try:
                     np.loadtxt([value], comments=None)
                 except ValueError:

@@ -1,0 +1,173 @@
+"""NGSIM trajectory files (18 columns, feet, 10 Hz) through ``citsim convert``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from citsim.commands import convert as convert_command
+from citsim.data.convert import convert
+from citsim.data.ngsim import COLUMNS, USED
+from citsim.data.textrows import read_columns
+from citsim.data.tracks import FEET_TO_M, ConvertError
+from envs.dataset import DatasetReader
+from test_convert_scenario import LENGTH, VEHICLES, WIDTH, check_scene_sample, lifetime, motion
+
+FIRST_FRAME = 1000  # NGSIM Frame_ID of the scene's first frame (5 Hz frame 500)
+T0_MS = 1113433136100
+
+
+def ngsim_rows(vehicles=VEHICLES, period_ms=100, unit=FEET_TO_M) -> list[str]:
+    """The scene as NGSIM rows: front-centre Local_Y, Local_X from the left edge, 1-based Lane_ID, feet."""
+    lines = []
+    for v in vehicles:
+        frames = lifetime(v, 10)
+        x, y, lane = motion(v, frames / 10)
+        for f, xi, yi, li in zip(frames, x, y, lane):
+            lines.append(" ".join([
+                str(v), str(FIRST_FRAME + f), str(len(frames)), str(T0_MS + period_ms * f),
+                f"{yi / unit:.4f}", f"{(xi + LENGTH / 2) / unit:.4f}", "6042842.116", "2133117.662",
+                f"{LENGTH / unit:.4f}", f"{WIDTH / unit:.4f}", "2", "65.62", "0.00", str(li + 1),
+                "0", "0", "0.00", "0.00"]))
+    return lines
+
+
+def write(path: Path, lines: list[str]) -> Path:
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def run_cli(*argv: str) -> int:
+    parser = argparse.ArgumentParser()
+    convert_command.register(parser)
+    return convert_command.main(parser.parse_args(list(argv)))
+
+
+def test_ngsim_file_converts_to_metres_at_5hz_with_labels(tmp_path):
+    src = write(tmp_path / "trajectories-0750am-0805am.txt", ngsim_rows())
+    assert run_cli("--format", "ngsim", str(src), "--out", str(tmp_path / "us101"), "--split", "none") == 0
+    reader = DatasetReader(tmp_path / "us101.citsim")
+    data = reader.read_all()
+    check_scene_sample(data, first_frame=FIRST_FRAME // 2)
+    i = int(np.flatnonzero(data["agent_id"][:, 0] == 1)[0])
+    np.testing.assert_allclose(data["size"][i, 0], [LENGTH, WIDTH], atol=1e-4)  # 15 ft x 6 ft in metres
+    assert reader.metadata["source"] == "ngsim" and reader.metadata["frame_hz"] == 5
+    assert reader.metadata["recordings"] == [str(src)]
+
+
+def test_header_line_is_accepted(tmp_path):
+    src = write(tmp_path / "i80.txt", [" ".join(COLUMNS)] + ngsim_rows())
+    summary = convert("ngsim", [src], tmp_path / "i80", split=None, progress=False)
+    assert summary["samples"] > 0
+
+
+def test_split_by_vehicle_writes_three_files_without_sharing_an_ego(tmp_path):
+    src = write(tmp_path / "ngsim.txt", ngsim_rows())
+    summary = convert("ngsim", [src], tmp_path / "out.citsim", split=(0.5, 0.2, 0.3), progress=False)
+    egos = {}
+    for name in ("train", "val", "test"):
+        path = tmp_path / f"out_{name}.citsim"
+        assert summary["outputs"][name]["path"] == str(path)
+        data = DatasetReader(path).read_all()
+        assert len(data["origin"]) == summary["outputs"][name]["samples"] > 0
+        egos[name] = set(data["agent_id"][:, 0].tolist())
+        assert DatasetReader(path).metadata["split"] == name
+    # ids in order 1..6 cut at 50 % and 70 %: egos 1-3 train, 4 val, 5-6 test (6 never qualifies as an ego)
+    assert egos == {"train": {1, 2, 3}, "val": {4}, "test": {5}}
+    assert len({g for name in egos for g in DatasetReader(tmp_path / f"out_{name}.citsim").read_all()["group"]}) \
+        == summary["samples"]
+
+
+def _refused(tmp_path, lines, *fragments):
+    src = write(tmp_path / "bad.txt", lines)
+    with pytest.raises(ConvertError) as err:
+        convert("ngsim", [src], tmp_path / "out", progress=False)
+    for fragment in (str(src), *fragments):
+        assert fragment in str(err.value)
+    assert not list(tmp_path.glob("out*")), "a failed conversion left files behind"
+    return str(err.value)
+
+
+def test_wrong_column_count_names_file_and_row(tmp_path):
+    lines = ngsim_rows()
+    lines[6] = lines[6].rsplit(" ", 1)[0]
+    _refused(tmp_path, lines, "row 7", "17 columns, expected 18")
+
+
+def test_non_numeric_field_names_file_row_and_field(tmp_path):
+    lines = ngsim_rows()
+    fields = lines[41].split()
+    fields[5] = "12.3ft"
+    lines[41] = " ".join(fields)
+    _refused(tmp_path, lines, "row 42", "Local_Y", "'12.3ft'")
+
+
+def test_frame_rate_other_than_10hz_is_refused(tmp_path):
+    _refused(tmp_path, ngsim_rows(period_ms=40), "Global_Time", "40 ms", "10 Hz")
+
+
+def test_positions_in_metres_are_refused_as_not_feet(tmp_path):
+    _refused(tmp_path, ngsim_rows(unit=1.0), "not in feet")
+
+
+def test_duplicate_vehicle_frame_is_refused(tmp_path):
+    lines = ngsim_rows()
+    _refused(tmp_path, lines + [lines[3]], "vehicle 1 has two rows for frame 1003", f"rows 4 and {len(lines) + 1}")
+
+
+def test_fractional_lane_is_refused(tmp_path):
+    lines = ngsim_rows()
+    fields = lines[10].split()
+    fields[13] = "2.5"
+    lines[10] = " ".join(fields)
+    _refused(tmp_path, lines, "row 11", "Lane_ID")
+
+
+def test_empty_result_is_an_error_and_leaves_nothing(tmp_path):
+    _refused(tmp_path, ngsim_rows(vehicles=(1,)), "no samples")
+
+
+def test_empty_split_is_an_error(tmp_path):
+    src = write(tmp_path / "ngsim.txt", ngsim_rows())
+    with pytest.raises(ConvertError, match="no samples for the val split"):
+        convert("ngsim", [src], tmp_path / "out", split=(0.5, 0.0, 0.5), progress=False)
+    assert not list(tmp_path.glob("out*"))
+
+
+NON_NUMBER = st.text(alphabet="abcdgkmoqrsuvwz#?/@!_", min_size=1, max_size=6)
+CLEAN = ngsim_rows(vehicles=(1, 2))[:40]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(row=st.integers(0, len(CLEAN) - 1), column=st.integers(0, len(COLUMNS) - 1),
+       kind=st.sampled_from(["text", "drop", "extra"]), junk=NON_NUMBER)
+def test_fuzz_malformed_rows_are_refused_with_row_named(tmp_path, row, column, kind, junk):
+    fields = CLEAN[row].split()
+    if kind == "text":
+        fields[column] = junk
+    elif kind == "drop":
+        del fields[column]
+    else:
+        fields.insert(column, "1.0")
+    lines = list(CLEAN)
+    lines[row] = " ".join(fields)
+    path = write(tmp_path / "fuzz.txt", lines)
+    with pytest.raises(ConvertError) as err:
+        read_columns(path, COLUMNS, USED)
+    assert str(path) in str(err.value) and f"row {row + 1}:" in str(err.value)
+    if kind == "text":
+        assert COLUMNS[column] in str(err.value)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(values=st.lists(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=18, max_size=18), min_size=1, max_size=5))
+def test_fuzz_well_formed_rows_parse_exactly(tmp_path, values):
+    path = write(tmp_path / "ok.txt", ["  ".join(repr(v) for v in row) for row in values])
+    cols, rows = read_columns(path, COLUMNS, USED)
+    np.testing.assert_array_equal(cols["Local_Y"], [row[COLUMNS.index("Local_Y")] for row in values])
+    np.testing.assert_array_equal(rows, np.arange(1, len(values) + 1))
