@@ -46,10 +46,10 @@ class EgoLog:
 class Episode:
     """Drive a scenario instance frame by frame, with a tracked plan or the reference driver."""
 
-    def __init__(self, scenario: Scenario, seed: int, ego: str = "tracker"):
+    def __init__(self, scenario: Scenario, seed: int, ego: str = "tracker", traffic: str = "reactive"):
         self.scenario = scenario
         self.seed = int(seed)
-        self.world = World(scenario, seed, ego_kind=ego)
+        self.world = World(scenario, seed, ego_kind=ego, traffic=traffic)
         self.start_x = float(self.world.ego.position[0])
         self.log = EgoLog()
         self.done = False

@@ -10,10 +10,10 @@ from highway_env.vehicle.objects import Obstacle
 
 from envs.ego import EGO_ID, ReferenceEgo, TrackingEgo, make_ego
 from envs.plan import PLAN_TIMES, Plan
+from envs.replay import make_traffic
 from envs.road import LANE_WIDTH, MERGE_CONVERGE_END, RoadLayout, build_road
 from envs.scenarios import Scenario
 from envs.scene import FRAME_DT, FRAME_HZ, HistoryBuffer, Scene
-from envs.traffic import TrafficWindow
 
 OBSTACLE_ID = -1
 
@@ -27,7 +27,7 @@ class Collision:
 class World:
     """One seeded instance of a scenario. ``step_frame`` advances 0.2 s."""
 
-    def __init__(self, scenario: Scenario, seed: int, ego_kind: str = "tracker"):
+    def __init__(self, scenario: Scenario, seed: int, ego_kind: str = "tracker", traffic: str = "reactive"):
         self.scenario = scenario
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
@@ -40,7 +40,7 @@ class World:
         self.road.vehicles.append(self.ego)
         if isinstance(self.ego, TrackingEgo):
             self.ego.follow(self.lane_keep_plan())
-        self.traffic = TrafficWindow(scenario, self.layout, self.rng)
+        self.traffic = make_traffic(traffic, scenario, self.seed, self.layout, self.rng)
         self.traffic.populate(self.ego.position[0])
         self.collisions: list[Collision] = []
         self.history = HistoryBuffer()
