@@ -14,6 +14,7 @@ COMMANDS = {
     "train": "citsim.commands.train",
     "eval": "citsim.commands.eval",
     "convert": "citsim.commands.convert",
+    "view": "citsim.commands.view",
 }
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 from pathlib import Path
@@ -10,22 +11,105 @@ import numpy as np
 
 from envs.episode import Episode
 from envs.scenarios import Scenario
+from envs.scene import FRAME_DT
+from planners.config import PlannerConfig
+from planners.registry import PLANNER_NAMES, build_planner, check_planner, ego_kind
+from planners.scoring import COMFORT_BOUNDS
 
-PLANNERS = ("idm",)
+PLANNERS = PLANNER_NAMES
+TRAFFIC_MODES = ("reactive",)  # more when Episode accepts a ``traffic`` argument
 
 
-def check_planner(name: str) -> str:
-    if name not in PLANNERS:
-        raise ValueError(f"unknown planner {name!r}; valid: {', '.join(PLANNERS)}")
-    return name
+def _episode(scenario: Scenario, seed: int, ego: str, traffic: str) -> Episode:
+    if "traffic" in inspect.signature(Episode).parameters:
+        return Episode(scenario, seed, ego=ego, traffic=traffic)
+    if traffic not in TRAFFIC_MODES:
+        raise ValueError(f"unknown traffic {traffic!r}; valid: {', '.join(TRAFFIC_MODES)}")
+    return Episode(scenario, seed, ego=ego)
 
 
-def run_episode(scenario: Scenario, planner: str, seed: int) -> dict:
-    """Run one episode to its end; returns its outcome record."""
+def simulate(scenario: Scenario, planner: str, seed: int, recording: Path | None = None,
+             traffic: str = "reactive", config: PlannerConfig | None = None) -> tuple[Episode, dict]:
+    """Run one episode to its end; returns it and the planner's stats.
+
+    Stats: ``latency_ms`` (one per planning cycle), ``fallbacks``, ``cycles``
+    and, for the oracle, ``oracle_ms`` (its rollouts per cycle). With
+    ``recording`` a Rerun file is written as the episode goes; it is
+    finished properly also when the run is interrupted.
+    """
+    from citsim.recording import Recorder  # rerun is imported only when recording
+
     check_planner(planner)
-    episode = Episode(scenario, seed, ego="idm")
-    episode.run_to_end()
-    return {"planner": planner, **episode.outcome()}
+    episode = _episode(scenario, seed, ego_kind(planner), traffic)
+    agent = build_planner(planner, episode, config)
+    stats: dict = {"latency_ms": [], "fallbacks": 0, "cycles": 0}
+    if planner == "oracle":
+        stats["oracle_ms"] = []
+    recorder = Recorder(recording, episode, planner) if recording is not None else None
+    try:
+        if recorder:
+            recorder.frame(episode)
+        while not episode.done:
+            frames = 1
+            if agent is None:
+                episode.step_frame()
+            else:
+                decision = agent.cycle(episode)
+                stats["cycles"] += 1
+                stats["latency_ms"].append(round(decision.timing_ms["total"], 3))
+                stats["fallbacks"] += bool(decision.fallback)
+                if "oracle_ms" in stats:
+                    stats["oracle_ms"].append(round(decision.timing_ms["predict"], 3))
+                if recorder:
+                    recorder.decision(episode, decision)
+                episode.execute(decision.plan, FRAME_DT)
+                frames = agent.replan_frames
+            for step in range(frames):
+                if step:
+                    if episode.done:
+                        break
+                    episode.advance(FRAME_DT)
+                if recorder:
+                    recorder.frame(episode)
+    finally:
+        if recorder:
+            recorder.close()
+    return episode, stats
+
+
+def percentiles(values: list[float]) -> dict:
+    if not values:
+        return {"p50": None, "p95": None}
+    return {"p50": round(float(np.percentile(values, 50)), 3), "p95": round(float(np.percentile(values, 95)), 3)}
+
+
+def comfort_violations(episode: Episode) -> int:
+    """Frames where the ego's longitudinal/lateral acceleration or jerk exceeds nuPlan's comfort bounds."""
+    state = episode.log.arrays()["state"]
+    if len(state) < 3:
+        return 0
+    heading = state[:, 4]
+    velocity = state[:, 2:4]
+    acc = np.diff(velocity, axis=0) / FRAME_DT
+    along = np.stack([np.cos(heading[1:]), np.sin(heading[1:])], axis=1)
+    lon = np.sum(acc * along, axis=1)
+    lat = along[:, 0] * acc[:, 1] - along[:, 1] * acc[:, 0]
+    jerk = np.diff(lon) / FRAME_DT
+    b = COMFORT_BOUNDS
+    bad = (lon < b["min_lon_acc"]) | (lon > b["max_lon_acc"]) | (np.abs(lat) > b["max_lat_acc"])
+    bad[1:] |= np.abs(jerk) > b["max_lon_jerk"]
+    return int(bad.sum())
+
+
+def run_episode(scenario: Scenario, planner: str, seed: int, recording: Path | None = None,
+                traffic: str = "reactive", config: PlannerConfig | None = None) -> dict:
+    """Run one episode to its end; returns its outcome record (an ``episodes`` entry of summary.json)."""
+    episode, stats = simulate(scenario, planner, seed, recording, traffic, config)
+    record = {"planner": planner, **episode.outcome(), "latency_ms": percentiles(stats["latency_ms"]),
+              "fallbacks": stats["fallbacks"], "comfort_violations": comfort_violations(episode)}
+    if "oracle_ms" in stats:
+        record["oracle_ms"] = percentiles(stats["oracle_ms"])
+    return record
 
 
 def aggregate(episodes: list[dict]) -> dict:
@@ -33,6 +117,7 @@ def aggregate(episodes: list[dict]) -> dict:
     if not episodes:
         return {}
     ttc = [e["min_ttc_s"] for e in episodes if e["min_ttc_s"] is not None]
+    p95 = [e["latency_ms"]["p95"] for e in episodes if e.get("latency_ms", {}).get("p95") is not None]
     return {
         "episodes": len(episodes),
         "success_rate": float(np.mean([e["success"] for e in episodes])),
@@ -40,6 +125,9 @@ def aggregate(episodes: list[dict]) -> dict:
         "mean_progress_m": float(np.mean([e["progress_m"] for e in episodes])),
         "mean_speed_mps": float(np.mean([e["mean_speed_mps"] for e in episodes])),
         "min_ttc_s": float(min(ttc)) if ttc else None,
+        "fallbacks": int(sum(e.get("fallbacks", 0) for e in episodes)),
+        "comfort_violations": int(sum(e.get("comfort_violations", 0) for e in episodes)),
+        "latency_p95_ms": float(max(p95)) if p95 else None,
     }
 
 

@@ -1,4 +1,4 @@
-"""Run closed-loop episodes of a scenario with a planner and summarise them."""
+"""Run closed-loop episodes of a scenario with a planner, record them, and summarise them."""
 
 from __future__ import annotations
 
@@ -10,16 +10,22 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from citsim.runner import PLANNERS, aggregate, check_planner, run_episode, write_json_atomic
+from citsim.runner import PLANNERS, aggregate, run_episode, write_json_atomic
 from envs.scenarios import load_scenario
+from planners.config import load_planner_config
+from planners.registry import check_planner, default_planner
 
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="merge", help="built-in name or a .toml file (default: merge)")
-    parser.add_argument("--planner", default="idm", help=f"one of {', '.join(PLANNERS)} (default: idm)")
+    parser.add_argument("--planner", help=f"one of {', '.join(PLANNERS)} (default: cit when its weights are "
+                                          f"shipped, else cv)")
     parser.add_argument("--seed", type=int, default=0, help="first episode seed (default: 0)")
     parser.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed..seed+E-1 (default: 1)")
     parser.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
+    parser.add_argument("--config", type=Path, help="planner config TOML (default: built-in defaults, "
+                                                    "see experiments/configs/planner.toml)")
+    parser.add_argument("--traffic", default="reactive", help="surrounding traffic: reactive (default) or replay")
     parser.add_argument("--no-record", action="store_true", help="write no Rerun recordings")
     parser.add_argument("--json", action="store_true", help="print summary.json on stdout")
 
@@ -33,32 +39,50 @@ def default_out_dir(scenario: str, planner: str) -> Path:
     return out
 
 
+def _fmt(value, spec: str, missing: str = "-") -> str:
+    return missing if value is None else format(value, spec)
+
+
 def main(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
-    check_planner(args.planner)
+    config = load_planner_config(args.config)
+    log = sys.stderr if args.json else sys.stdout
+    planner = args.planner
+    if planner is None:
+        planner = default_planner()
+        why = "CiT weights found" if planner == "cit" else "no shipped CiT weights yet, using constant velocity"
+        print(f"planner: {planner} ({why})", file=log)
+    check_planner(planner)
     if args.episodes < 1:
         raise ValueError("--episodes must be at least 1")
-    out = args.out or default_out_dir(args.scenario, args.planner)
+    out = args.out or default_out_dir(args.scenario, planner)
     out.mkdir(parents=True, exist_ok=True)
-    log = sys.stderr if args.json else sys.stdout
-    if args.planner == "idm":
-        print("note: the ego is driven by the reference IDM/MOBIL driver (no prediction, no recording)", file=log)
+    print(f"output: {out}", file=log)
+    if planner == "idm":
+        print("note: the ego is driven by the reference IDM/MOBIL driver (no candidates, no prediction)", file=log)
     episodes = []
-    document = {"scenario": scenario.name, "planner": args.planner, "episodes": episodes}
-    for seed in tqdm(range(args.seed, args.seed + args.episodes), desc=f"{scenario.name}/{args.planner}",
+    document = {"scenario": scenario.name, "planner": planner, "traffic": args.traffic, "episodes": episodes}
+    for seed in tqdm(range(args.seed, args.seed + args.episodes), desc=f"{scenario.name}/{planner}",
                      unit="episode", file=sys.stderr):
-        episodes.append(run_episode(scenario, args.planner, seed))
+        recording = None if args.no_record else out / f"episode_{seed}.rrd"
+        episodes.append(run_episode(scenario, planner, seed, recording, args.traffic, config))
         document["aggregate"] = aggregate(episodes)
         write_json_atomic(out / "summary.json", document)
     for e in episodes:
-        ttc = "-" if e["min_ttc_s"] is None else f"{e['min_ttc_s']:.2f}"
         print(f"seed {e['seed']:4d}  success={e['success']!s:5}  collision={e['collision']!s:5}  "
-              f"progress={e['progress_m']:7.1f} m  mean speed={e['mean_speed_mps']:5.2f} m/s  min TTC={ttc} s  "
-              f"({e['termination']})", file=log)
+              f"progress={e['progress_m']:7.1f} m  mean speed={e['mean_speed_mps']:5.2f} m/s  "
+              f"min TTC={_fmt(e['min_ttc_s'], '.2f')} s  comfort violations={e['comfort_violations']}  "
+              f"fallbacks={e['fallbacks']}  latency p50/p95={_fmt(e['latency_ms']['p50'], '.1f')}/"
+              f"{_fmt(e['latency_ms']['p95'], '.1f')} ms  ({e['termination']})", file=log)
     agg = document["aggregate"]
-    print(f"{scenario.name}/{args.planner}: success {agg['success_rate']:.0%}, collisions {agg['collision_rate']:.0%}, "
-          f"mean speed {agg['mean_speed_mps']:.2f} m/s over {agg['episodes']} episode(s)", file=log)
+    print(f"{scenario.name}/{planner}: success {agg['success_rate']:.0%}, collisions {agg['collision_rate']:.0%}, "
+          f"mean speed {agg['mean_speed_mps']:.2f} m/s, mean progress {agg['mean_progress_m']:.1f} m, "
+          f"min TTC {_fmt(agg['min_ttc_s'], '.2f')} s, comfort violations {agg['comfort_violations']}, "
+          f"fallbacks {agg['fallbacks']}, latency p95 {_fmt(agg['latency_p95_ms'], '.1f')} ms "
+          f"over {agg['episodes']} episode(s)", file=log)
     print(f"summary: {out / 'summary.json'}", file=log)
+    if not args.no_record:
+        print(f"recordings: {out}/episode_<seed>.rrd (open with `citsim view FILE`)", file=log)
     if args.json:
         print(json.dumps(document, indent=2, sort_keys=True))
     return 0

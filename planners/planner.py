@@ -1,0 +1,133 @@
+"""The receding-horizon planner: propose, refine, predict, score, choose (or fall back).
+
+One cycle: K candidate rough plans (``proposal``) -> smooth trajectories
+(``refine``, OSQP) -> one batched conditional prediction of every vehicle's
+response to each (``query``) -> the CasADi cost (``scoring``) -> the
+cheapest candidate whose collision risk is within the bound, else the
+in-lane braking fallback. The runner executes the chosen plan for
+``replan_period_s`` and asks again.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from citsim.predictors.base import Prediction, Predictor
+from envs.plan import PLAN_TIMES, Plan, rough_from_dense
+from envs.road import RoadLayout
+from envs.scene import FRAME_DT, Scene
+from planners.config import PlannerConfig
+from planners.fallback import brake_in_lane, report
+from planners.proposal import CATALOGUE, EgoState, Proposals, propose
+from planners.query import PredictionError, query
+from planners.refine import Refined, RefineError, TrajectoryRefiner
+from planners.scoring import CostModel, Scores, goal_lanes, road_inputs
+
+STAGES = ("scene", "propose", "refine", "predict", "score", "total")
+
+
+@dataclass
+class Decision:
+    """What one planning cycle saw, weighed and chose."""
+
+    plan: Plan  # what the ego executes (world frame)
+    proposals: Proposals
+    origin: np.ndarray  # the Scene's origin: predictions are relative to it
+    refined: Refined | None = None
+    prediction: Prediction | None = None
+    scores: Scores | None = None
+    chosen: int = -1  # index into the candidates; -1 when falling back
+    fallback: str = ""  # why the fallback was used ("" when it was not)
+    timing_ms: dict[str, float] = field(default_factory=dict)
+
+
+class Planner:
+    """PDM-Closed-style planner around any ``Predictor``."""
+
+    ego_kind = "tracker"
+
+    def __init__(self, name: str, predictor: Predictor, layout: RoadLayout, desired_speed: float,
+                 config: PlannerConfig | None = None, replan_period_s: float | None = None):
+        self.name = name
+        self.predictor = predictor
+        self.layout = layout
+        self.desired_speed = float(desired_speed)
+        self.config = config or PlannerConfig()
+        self.replan_period_s = replan_period_s or self.config.replan_period_s
+        k = self.config.proposal.num_candidates
+        self.refiner = TrajectoryRefiner(self.config.refine, k)
+        self.cost = CostModel(self.config.cost, k)
+        self._goal_lanes = goal_lanes(layout)
+        self.fallbacks = 0
+
+    @property
+    def replan_frames(self) -> int:
+        return max(1, int(round(self.replan_period_s / FRAME_DT)))
+
+    def cycle(self, episode) -> Decision:
+        """Plan for the episode's current Scene (the Scene extraction is timed too)."""
+        start = time.perf_counter()
+        scene = episode.scene
+        return self.plan(scene, scene_ms=(time.perf_counter() - start) * 1e3)
+
+    def plan(self, scene: Scene, scene_ms: float = 0.0) -> Decision:
+        """One planning cycle on ``scene``."""
+        timing = {"scene": scene_ms}
+        clock = time.perf_counter()
+
+        def lap(stage: str) -> None:
+            nonlocal clock
+            now = time.perf_counter()
+            timing[stage] = (now - clock) * 1e3
+            clock = now
+
+        ego = EgoState.from_scene(scene)
+        proposals = propose(scene, self.layout, self.desired_speed, self.config.proposal)
+        lap("propose")
+        decision = Decision(plan=self._fallback_plan(ego), proposals=proposals, origin=scene.origin, timing_ms=timing)
+        try:
+            decision.refined = self.refiner.refine(proposals.rough, proposals.keys, ego.position, ego.velocity,
+                                                   ego.acceleration, scene.time_s)
+            lap("refine")
+            decision.prediction = query(self.predictor, scene, decision.refined.position)
+            lap("predict")
+            decision.scores = self._score(scene, ego, proposals, decision.refined, decision.prediction)
+            lap("score")
+        except (RefineError, PredictionError) as err:
+            decision.fallback = str(err)
+        if not decision.fallback:
+            self._choose(decision)
+        if decision.fallback:
+            self.fallbacks += 1
+            report(scene.time_s, decision.fallback)
+        for stage in STAGES[1:-1]:
+            timing.setdefault(stage, 0.0)
+        timing["total"] = sum(timing[s] for s in STAGES[:-1])
+        return decision
+
+    def _score(self, scene: Scene, ego: EgoState, proposals: Proposals, refined: Refined,
+               prediction: Prediction) -> Scores:
+        lane_y, offroad, route = road_inputs(self.layout, refined.position, proposals.target_lane, ego.length,
+                                             self._goal_lanes)
+        values, n = self.cost.inputs(scene, refined.position, ego.velocity, ego.acceleration, prediction, lane_y,
+                                     offroad, route, self.desired_speed, self.config.proposal.speed_limit_mps)
+        return self.cost.evaluate(values, n, len(proposals))
+
+    def _choose(self, decision: Decision) -> None:
+        scores = decision.scores
+        safe = scores.risk <= self.config.risk_bound
+        if not safe.any():
+            decision.fallback = f"every candidate's collision risk exceeds {self.config.risk_bound:.2f} " \
+                                f"(lowest {scores.risk.min():.2f})"
+            return
+        k = int(np.argmin(np.where(safe, scores.total, np.inf)))
+        decision.chosen = k
+        key = decision.proposals.keys[k]
+        waypoints = rough_from_dense(decision.refined.position[k])
+        decision.plan = Plan(waypoints, PLAN_TIMES, label="/".join(CATALOGUE[key]))
+
+    def _fallback_plan(self, ego: EgoState) -> Plan:
+        return brake_in_lane(ego, self.layout, self.config.proposal.recentre_s)

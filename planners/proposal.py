@@ -1,0 +1,141 @@
+"""Candidate rough plans: lane keep / change x target-speed profiles, 5 waypoints at 1 Hz.
+
+PDM-Closed's recipe (a few lateral choices times a few longitudinal ones)
+on citsim's lane numbers: each catalogue entry pairs a lateral choice
+(keep, left, right) with a speed profile (cruise at the desired speed,
+hold the current one, slow, accelerate, brake, brake hard). The first K
+entries form the candidate set; a lane change is proposed only where the
+target lane exists and lies next to the ego's lane over the whole change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from envs.plan import PLAN_TIMES, ROUGH_FRAME_INDEX
+from envs.road import LANE_WIDTH, RoadLayout
+from envs.scene import FRAME_DT, FUTURE_FRAMES, Scene
+from planners.config import ProposalConfig
+
+LATERAL = {"keep": 0, "left": -1, "right": 1}  # lane number offset; "left" = lane number decreases
+# (lateral, speed profile) in priority order: the first K form the candidate set.
+CATALOGUE = (
+    ("keep", "cruise"), ("keep", "hold"), ("keep", "brake"), ("left", "cruise"), ("right", "cruise"),
+    ("keep", "slow"), ("keep", "hard_brake"), ("left", "slow"), ("right", "slow"), ("keep", "accelerate"),
+    ("left", "accelerate"), ("right", "accelerate"), ("left", "hold"), ("right", "hold"),
+)
+FRAME_TIMES = np.arange(1, FUTURE_FRAMES + 1) * FRAME_DT  # 0.2 .. 5.0 s
+ADJACENT_TOLERANCE_M = 0.5  # two lanes are neighbours where their centres are 4 m +- this apart
+
+
+@dataclass(frozen=True)
+class EgoState:
+    """The ego now, in world coordinates."""
+
+    position: np.ndarray  # (2,)
+    velocity: np.ndarray  # (2,)
+    acceleration: np.ndarray  # (2,) finite difference over the last frame
+    lane: int
+    length: float
+    width: float
+
+    @classmethod
+    def from_scene(cls, scene: Scene) -> EgoState:
+        hist, mask = scene.history[0], scene.history_mask[0]
+        velocity = hist[-1, 2:4].astype(np.float64)
+        acc = (velocity - hist[-2, 2:4]) / FRAME_DT if mask[-2] else np.zeros(2)
+        return cls(scene.origin.astype(np.float64).copy(), velocity, acc.astype(np.float64),
+                   int(scene.lane[0, -1]), float(scene.length[0]), float(scene.width[0]))
+
+
+@dataclass(frozen=True)
+class Proposals:
+    """K candidate rough plans and what each one means."""
+
+    rough: np.ndarray  # (K, 5, 2) world xy at 1..5 s
+    keys: np.ndarray  # (K,) index into CATALOGUE (stable across cycles: warm starts)
+    target_lane: np.ndarray  # (K,) lane number each candidate ends in
+    target_speed: np.ndarray  # (K,) m/s
+
+    @property
+    def labels(self) -> list[str]:
+        return [f"{CATALOGUE[k][0]}/{CATALOGUE[k][1]}" for k in self.keys]
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+
+def speed_profile(v0: float, target: np.ndarray, accel: np.ndarray, decel: np.ndarray) -> np.ndarray:
+    """(K, F) speeds ramping linearly from ``v0`` to each target at the given rates."""
+    change = np.clip(target[:, None] - v0, -decel[:, None] * FRAME_TIMES, accel[:, None] * FRAME_TIMES)
+    return np.maximum(v0 + change, 0.0)
+
+
+def distance_along(v0: float, speeds: np.ndarray) -> np.ndarray:
+    """(K, F) distance travelled at each frame (trapezoidal rule from ``v0``)."""
+    previous = np.concatenate([np.full((len(speeds), 1), v0), speeds[:, :-1]], axis=1)
+    return np.cumsum(0.5 * (previous + speeds) * FRAME_DT, axis=1)
+
+
+def lateral_path(layout: RoadLayout, ego: EgoState, lane: int, xs: np.ndarray, duration_s: float) -> np.ndarray:
+    """(F,) y that blends from the ego's offset to lane ``lane``'s centre over ``duration_s``."""
+    u = np.clip(FRAME_TIMES / duration_s, 0.0, 1.0)
+    blend = u * u * (3.0 - 2.0 * u)
+    offset_now = ego.position[1] - float(layout.lane_centre_y(lane, ego.position[0]))
+    return layout.lane_centre_y(lane, xs) + offset_now * (1.0 - blend)
+
+
+def lane_change_allowed(layout: RoadLayout, from_lane: int, to_lane: int, xs: np.ndarray) -> bool:
+    """``to_lane`` exists at every x of the change and lies next to ``from_lane`` there."""
+    if to_lane < 0 or to_lane > layout.main_lanes:
+        return False
+    if not all(layout.lane_exists(to_lane, float(x)) for x in xs[ROUGH_FRAME_INDEX]):
+        return False
+    gap = np.abs(layout.lane_centre_y(to_lane, xs) - layout.lane_centre_y(from_lane, xs))
+    return bool(np.all(np.abs(gap - LANE_WIDTH) <= ADJACENT_TOLERANCE_M))
+
+
+def _targets(profile: str, v0: float, desired: float, c: ProposalConfig) -> tuple[float, float, float]:
+    """(target speed, acceleration rate, deceleration rate) of a speed profile."""
+    limit = c.speed_limit_mps
+    return {
+        "cruise": (desired, c.cruise_accel, c.cruise_decel),
+        "hold": (v0, 0.0, 0.0),
+        "slow": (c.slow_factor * desired, c.cruise_accel, c.cruise_decel),
+        "accelerate": (min(desired + c.accelerate_extra_mps, limit), c.accelerate_accel, c.cruise_decel),
+        "brake": (0.0, 0.0, c.brake_decel),
+        "hard_brake": (0.0, 0.0, c.hard_brake_decel),
+    }[profile]
+
+
+def propose(scene: Scene, layout: RoadLayout, desired_speed: float, config: ProposalConfig) -> Proposals:
+    """The candidate set for the ego of ``scene`` (world coordinates)."""
+    if not 1 <= config.num_candidates <= len(CATALOGUE):
+        raise ValueError(f"proposal.num_candidates must be in [1, {len(CATALOGUE)}], got {config.num_candidates}")
+    return propose_entries(EgoState.from_scene(scene), layout, desired_speed, config,
+                           np.arange(config.num_candidates))
+
+
+def propose_entries(ego: EgoState, layout: RoadLayout, desired_speed: float, config: ProposalConfig,
+                    keys: np.ndarray) -> Proposals:
+    """Rough plans for the catalogue entries ``keys``, dropping lane changes that are not allowed."""
+    v0 = float(np.hypot(*ego.velocity))
+    params = np.array([_targets(CATALOGUE[k][1], v0, desired_speed, config) for k in keys])
+    speeds = speed_profile(v0, params[:, 0], params[:, 1], params[:, 2])
+    xs = ego.position[0] + distance_along(v0, speeds)  # (K, F)
+    rough, kept, lanes = [], [], []
+    for i, key in enumerate(keys):
+        lateral = LATERAL[CATALOGUE[key][0]]
+        lane = ego.lane + lateral
+        if lateral and not lane_change_allowed(layout, ego.lane, lane, xs[i]):
+            continue
+        duration = config.lane_change_s if lateral else config.recentre_s
+        ys = lateral_path(layout, ego, lane, xs[i], duration)
+        rough.append(np.stack([xs[i], ys], axis=1)[ROUGH_FRAME_INDEX])
+        kept.append(i)
+        lanes.append(lane)
+    kept = np.array(kept, dtype=np.int64)
+    return Proposals(np.array(rough).reshape(-1, len(PLAN_TIMES), 2), np.asarray(keys)[kept],
+                     np.array(lanes, dtype=np.int64), params[kept, 0])

@@ -1,0 +1,60 @@
+"""Reference planners that bound the benchmark: the IDM/MOBIL ego, and the oracle.
+
+- ``idm``: highway-env's IDM/MOBIL driver drives the ego (``envs.ego.ReferenceEgo``);
+  no candidates, no prediction. The runner makes its Episode with ``ego="idm"``.
+- ``oracle``: the shared planner with privileged "predictions": for every
+  candidate it clones the simulator (``World.clone()``), lets the tracker
+  follow that candidate for 5 s and reads off how every vehicle truly
+  responds. The upper bound of what a conditional predictor can give.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from citsim.predictors.base import MIN_SIGMA, NUM_MODES, ConstantVelocity, Prediction, check_inputs, mode_index
+from envs.plan import PLAN_TIMES, Plan
+from envs.scene import FUTURE_FRAMES, Scene
+
+IDM_EGO_KIND = "idm"
+ORACLE_SIGMA_M = 0.3  # the tracker's execution differs slightly between cycles; keep a small spread
+
+
+class OracleResponses:
+    """A "predictor" that rolls each plan out in a clone of the episode's world."""
+
+    name = "oracle"
+    conditional = True
+
+    def __init__(self, episode, sigma_m: float = ORACLE_SIGMA_M):
+        self.episode = episode
+        self.sigma_m = sigma_m
+
+    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
+        plans = check_inputs(scene, plans)
+        targets = np.arange(1, scene.num_agents) if targets is None else np.asarray(targets)
+        # start from constant velocity: vehicles that leave the simulated window keep their last motion
+        base = ConstantVelocity().predict(scene, plans[:1], targets).mean[0, :, 0].astype(np.float64)
+        mean = np.repeat(base[None], len(plans), axis=0)  # (K, N, F, 2)
+        wanted = scene.ids[targets]
+        for k, plan in enumerate(plans):
+            world = self.episode.world.clone()
+            world.ego.follow(Plan(plan + scene.origin, PLAN_TIMES))
+            for f in range(FUTURE_FRAMES):
+                world.step_frame()
+                ids, states, _ = world.vehicle_states()
+                order = np.argsort(ids)
+                at = np.clip(np.searchsorted(ids, wanted, sorter=order), 0, len(ids) - 1)
+                rows = order[at]
+                present = ids[rows] == wanted
+                mean[k, present, f] = states[rows[present], :2] - scene.origin
+                if f and (~present).any():  # gone: continue from the last frame's motion
+                    step = mean[k, ~present, f - 1] - (mean[k, ~present, f - 2] if f > 1 else scene.current[
+                        targets[~present], :2])
+                    mean[k, ~present, f] = mean[k, ~present, f - 1] + step
+        k, n = mean.shape[:2]
+        full = np.repeat(mean[:, :, None], NUM_MODES, axis=2).astype(np.float32)
+        sigma = np.full(full.shape, max(self.sigma_m, MIN_SIGMA), np.float32)
+        prob = np.zeros((k, n, NUM_MODES), np.float32)
+        prob[..., mode_index(0, 0)] = 1.0
+        return Prediction(targets, full, sigma, np.zeros(full.shape[:-1], np.float32), prob)

@@ -1,0 +1,165 @@
+"""OSQP refinement: each rough plan becomes a smooth, dynamically feasible 25-frame trajectory.
+
+Along the (straight) road the motion separates into a longitudinal (x)
+and a lateral (y) profile. For each candidate and axis the decision
+variables are the 25 future positions relative to the ego's position now;
+speed, acceleration and jerk are their finite differences (with the
+current speed and acceleration as the known frame 0), so every bound is a
+linear constraint and the objective (track the densified rough plan, its
+1 Hz waypoints more, penalise acceleration and jerk) is quadratic. All
+K x 2 problems share one block-diagonal QP that is set up once; a cycle
+only updates its linear term and bounds, and warm-starts from the previous
+cycle's solution shifted by the time elapsed.
+
+Feasibility is guaranteed: the jerk of the first frame is only penalised
+(the measured acceleration may be outside any bound), and the speed bounds
+widen to include the current speed, so "keep the current velocity" is
+always a feasible point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from envs.plan import ROUGH_FRAME_INDEX, densify, PLAN_TIMES
+from envs.scene import FRAME_DT, FUTURE_FRAMES
+from planners.config import RefineConfig
+from planners.proposal import FRAME_TIMES
+
+INF = 1e20
+ACCEPTED = ("solved", "solved inaccurate")
+
+
+class RefineError(RuntimeError):
+    """OSQP did not solve the refinement problem."""
+
+
+@dataclass(frozen=True)
+class Refined:
+    """Smooth trajectories, world frame: each array (K, F, 2)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+    iterations: int
+
+
+def difference_operators(n: int = FUTURE_FRAMES, dt: float = FRAME_DT):
+    """Sparse (n, n) maps from positions (frame 0 = 0) to speeds, accelerations, jerks (frame-0 terms aside)."""
+    d1 = sp.eye(n, format="csc") - sp.eye(n, k=-1, format="csc")
+    return d1 / dt, (d1 @ d1) / dt ** 2, (d1 @ d1 @ d1) / dt ** 3
+
+
+def initial_offsets(v0: np.ndarray, a0: np.ndarray, dt: float = FRAME_DT):
+    """The parts of accelerations and jerks (B, n) that come from the known speed ``v0`` and acceleration ``a0``."""
+    n = FUTURE_FRAMES
+    ca, cj = np.zeros((len(v0), n)), np.zeros((len(v0), n))
+    ca[:, 0] = -v0 / dt
+    cj[:, 0] = -v0 / dt ** 2 - a0 / dt
+    cj[:, 1] = v0 / dt ** 2
+    return ca, cj
+
+
+class TrajectoryRefiner:
+    """One OSQP problem for up to ``max_candidates`` x 2 axes; ``refine`` solves it for a cycle."""
+
+    def __init__(self, config: RefineConfig, max_candidates: int):
+        self.config = config
+        self.max_candidates = max_candidates
+        n = FUTURE_FRAMES
+        self._dv, self._da, self._dj = difference_operators()
+        frame_weight = np.zeros(n)
+        frame_weight[ROUGH_FRAME_INDEX] = 1.0
+        blocks_p = []
+        self._track = []  # per axis: (n,) weights on (z - r)^2
+        for axis in range(2):
+            track = config.track_weight[axis] + config.waypoint_weight[axis] * frame_weight
+            self._track.append(track)
+            p = 2.0 * (sp.diags(track) + config.acc_weight[axis] * (self._da.T @ self._da)
+                       + config.jerk_weight[axis] * (self._dj.T @ self._dj))
+            blocks_p.append(sp.kron(sp.eye(max_candidates), p))
+        a_axis = sp.vstack([self._dv, self._da, self._dj])
+        self._blocks = 2 * max_candidates
+        P = sp.block_diag(blocks_p, format="csc")
+        A = sp.kron(sp.eye(self._blocks), a_axis, format="csc")
+        self._solver = osqp.OSQP()
+        self._solver.setup(P=sp.triu(P, format="csc"), q=np.zeros(P.shape[0]), A=A,
+                           l=-np.full(A.shape[0], INF), u=np.full(A.shape[0], INF), eps_abs=config.eps,
+                           eps_rel=config.eps, max_iter=config.max_iter, polishing=False, verbose=False,
+                           warm_starting=True)
+        self._previous: dict[int, tuple[float, np.ndarray]] = {}  # key -> (time, absolute (2, n) solution)
+
+    def _bounds(self, v0: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """Lower/upper bounds (blocks, 3, n) on speed, acceleration, jerk, before the frame-0 offsets."""
+        c, n = self.config, FUTURE_FRAMES
+        lon = np.array([[0.0, max(c.max_speed_mps, v0[0])], [c.min_lon_acc, c.max_lon_acc],
+                        [-c.max_lon_jerk, c.max_lon_jerk]])
+        vy = max(c.max_lat_speed, abs(v0[1]))
+        lat = np.array([[-vy, vy], [-c.max_lat_acc, c.max_lat_acc], [-c.max_lat_jerk, c.max_lat_jerk]])
+        per_axis = np.stack([lon, lat])  # (2, 3, 2)
+        bounds = np.repeat(np.repeat(per_axis[:, None, :, None, :], count, axis=1), n, axis=3)  # (2, K, 3, n, 2)
+        bounds[:, :, 2, 0] = (-INF, INF)  # the first frame's jerk depends on a measured acceleration
+        bounds = bounds.reshape(self._blocks, 3, n, 2)
+        return bounds[..., 0], bounds[..., 1]
+
+    def refine(self, rough: np.ndarray, keys: np.ndarray, position: np.ndarray, velocity: np.ndarray,
+               acceleration: np.ndarray, time_s: float) -> Refined:
+        """Smooth trajectories for rough plans (K, 5, 2) from the ego's state (world frame)."""
+        k = len(rough)
+        if not 1 <= k <= self.max_candidates:
+            raise ValueError(f"refine takes 1..{self.max_candidates} plans, got {k}")
+        c, n, kmax = self.config, FUTURE_FRAMES, self.max_candidates
+        a0 = np.clip(acceleration, [c.min_lon_acc, -c.max_lat_acc], [c.max_lon_acc, c.max_lat_acc])
+        ref, _ = densify(rough, PLAN_TIMES, np.broadcast_to(position, (k, 2)), np.broadcast_to(velocity, (k, 2)),
+                         FRAME_TIMES)
+        ref = np.concatenate([ref, np.repeat(ref[:1], kmax - k, axis=0)]) - position  # pad with copies of plan 0
+        r = ref.transpose(2, 0, 1).reshape(self._blocks, n)  # block b = axis * kmax + candidate
+        v0 = np.repeat(velocity, kmax)
+        ca, cj = initial_offsets(v0, np.repeat(a0, kmax))
+        track = np.repeat(np.stack(self._track), kmax, axis=0)
+        acc_w = np.repeat(c.acc_weight, kmax)[:, None]
+        jerk_w = np.repeat(c.jerk_weight, kmax)[:, None]
+        q = -2.0 * track * r + 2.0 * acc_w * (ca @ self._da) + 2.0 * jerk_w * (cj @ self._dj)
+        lower, upper = self._bounds(velocity, kmax)
+        offsets = np.stack([np.zeros_like(ca), ca, cj], axis=1)  # speeds have no frame-0 offset (z_0 = 0)
+        self._solver.update(q=q.ravel(), l=(lower - offsets).ravel(), u=(upper - offsets).ravel())
+        self._solver.warm_start(x=self._warm_start(r, keys, position, time_s).ravel())
+        result = self._solver.solve()
+        if result.info.status not in ACCEPTED:
+            raise RefineError(f"OSQP: {result.info.status} after {result.info.iter} iterations")
+        z = result.x.reshape(2, kmax, n)[:, :k].transpose(1, 2, 0)  # (K, n, 2) relative positions
+        self._remember(z + position, keys, time_s)
+        return self._derivatives(z, position, velocity, a0, int(result.info.iter))
+
+    def _warm_start(self, r: np.ndarray, keys: np.ndarray, position: np.ndarray, time_s: float) -> np.ndarray:
+        """The previous solution of each candidate, shifted to now; the reference where there is none."""
+        x0 = r.reshape(2, self.max_candidates, FUTURE_FRAMES).copy()
+        for i, key in enumerate(keys):
+            if int(key) not in self._previous:
+                continue
+            then, absolute = self._previous[int(key)]
+            shift = int(round((time_s - then) / FRAME_DT))
+            if not 0 < shift < FUTURE_FRAMES:
+                continue
+            tail = absolute[:, shift:]
+            step = absolute[:, -1:] - absolute[:, -2:-1]
+            extension = absolute[:, -1:] + step * np.arange(1, shift + 1)
+            x0[:, i] = np.concatenate([tail, extension], axis=1) - position[:, None]
+        return x0
+
+    def _remember(self, absolute: np.ndarray, keys: np.ndarray, time_s: float) -> None:
+        self._previous = {int(key): (time_s, absolute[i].T.copy()) for i, key in enumerate(keys)}
+
+    def _derivatives(self, z: np.ndarray, position, velocity, a0, iterations: int) -> Refined:
+        """Finite-difference speed, acceleration and jerk of relative positions z (K, n, 2)."""
+        dt = FRAME_DT
+        prev = np.concatenate([np.zeros_like(z[:, :1]), z[:, :-1]], axis=1)
+        vel = (z - prev) / dt
+        acc = (vel - np.concatenate([np.broadcast_to(velocity, vel[:, :1].shape), vel[:, :-1]], axis=1)) / dt
+        jerk = (acc - np.concatenate([np.broadcast_to(a0, acc[:, :1].shape), acc[:, :-1]], axis=1)) / dt
+        return Refined(z + position, vel, acc, jerk, iterations)
