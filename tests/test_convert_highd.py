@@ -182,3 +182,18 @@ def test_fuzz_malformed_tracks_rows_are_refused_with_row_named(tmp_path, row, co
     with pytest.raises(ConvertError) as err:
         list(read_highd(src))
     assert str(src) in str(err.value) and f"row {row + 2}:" in str(err.value)
+
+
+def test_recordings_are_read_and_written_one_after_the_other(tmp_path, monkeypatch):
+    import citsim.data.highd as highd_module
+    from envs.dataset import DatasetWriter
+    for n in (1, 2, 3):
+        write_recording(tmp_path / "data", number=n)
+    log = []
+    real_read, real_append = highd_module.read_columns, DatasetWriter.append
+    monkeypatch.setattr(highd_module, "read_columns", lambda path, *a, **k: log.append(path.name[:2]) or real_read(path, *a, **k))
+    monkeypatch.setattr(DatasetWriter, "append", lambda self, batch: log.append("w") or real_append(self, batch))
+    convert("highd", [tmp_path / "data"], tmp_path / "out", split=None, progress=False)
+    reads = [i for i, e in enumerate(log) if e != "w"]
+    assert [log[i] for i in reads] == ["01", "02", "03"]
+    assert all("w" in log[a:b] for a, b in zip(reads, reads[1:] + [len(log)]))  # each written before the next is read

@@ -171,3 +171,13 @@ def test_fuzz_well_formed_rows_parse_exactly(tmp_path, values):
     cols, rows = read_columns(path, COLUMNS, USED)
     np.testing.assert_array_equal(cols["Local_Y"], [row[COLUMNS.index("Local_Y")] for row in values])
     np.testing.assert_array_equal(rows, np.arange(1, len(values) + 1))
+
+
+def test_cli_reports_bad_input_with_exit_status_2(tmp_path, capsys):
+    from citsim.cli import main
+    lines = ngsim_rows()
+    lines[2] = lines[2].replace(" 2 65.62", " car 65.62", 1)
+    src = write(tmp_path / "bad.txt", lines)
+    assert main(["convert", "--format", "ngsim", str(src), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"citsim convert: error: {src}: row 3: field v_Class is not a number: 'car'" in err
