@@ -148,12 +148,12 @@ def test_frame_rate_other_than_25hz_is_refused(tmp_path):
     _refused(tmp_path, src, "01_recordingMeta.csv", "frameRate is 30 Hz", "25 Hz")
 
 
-def test_lane_id_outside_the_recording_names_the_row(tmp_path):
-    def bad_lane(rows):
-        rows[9][-1] = 12
+def test_vehicle_outside_the_lane_markings_names_the_row(tmp_path):
+    def off_road(rows):
+        rows[9][3] = 60.0  # image y of a lower-direction box, beyond the last lower marking
         return rows
-    src = write_recording(tmp_path, tracks_hook=bad_lane)
-    _refused(tmp_path, src, str(src), "row 11", "laneId 12")
+    src = write_recording(tmp_path, tracks_hook=off_road)
+    _refused(tmp_path, src, str(src), "row 11", "outside the lower lane markings")
 
 
 def test_vehicle_missing_from_meta_names_the_row(tmp_path):

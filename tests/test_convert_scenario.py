@@ -40,8 +40,8 @@ def motion(vid: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         tb = np.clip(t - 3.0, 0.0, 5.0)
         x = 25.0 + 20.0 * np.minimum(t, 3.0) + 20.0 * tb - 1.5 * tb ** 2 + 5.0 * np.maximum(t - 8.0, 0.0)
         y = np.full_like(t, 1.5 * LANE_W)
-    elif vid == CHANGER:  # lane 2 -> lane 1 between 4 s and 6 s
-        x, y = 10.0 + 21.0 * t, (2.5 - _smoothstep((t - 4.0) / 2.0)) * LANE_W
+    elif vid == CHANGER:  # lane 2 -> lane 1 between 4.1 s and 6.1 s (crossing at 5.1 s, between frames)
+        x, y = 10.0 + 21.0 * t, (2.5 - _smoothstep((t - 4.1) / 2.0)) * LANE_W
     elif vid == FAST:
         x, y = -20.0 + 22.0 * t, np.full_like(t, 0.5 * LANE_W)
     elif vid == FAR:

@@ -6,10 +6,10 @@ by their top-left corner (``width`` along x is the vehicle's length,
 towards +x, so its right-hand side is +y and it keeps the image's axes;
 upper-lane traffic (drivingDirection 1) drives towards -x and is rotated by
 180 degrees so that x runs along its travel too. Each direction becomes its
-own recording. highD's laneId counts lanes from the top of the image, the
-lane markings included: upper lanes are 2 .. n_upper and lower lanes
-n_upper + 2 .. n_upper + n_lower, where n_upper and n_lower are the numbers
-of upper and lower lane markings in the recording meta file.
+own recording. Lanes are numbered from the recording meta file's lane
+markings (image y of each direction's lane lines) and the box centre, as
+highD assigns its laneId: the lane left-most in the direction of travel
+(next to the median) is 0.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from citsim.data.textrows import integer_column, positive_column, read_columns
 from citsim.data.tracks import ConvertError, Tracks, tracks_from_native
 
 HIGHD_HZ = 25
-TRACKS_USED = ("frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity", "laneId")
+TRACKS_USED = ("frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity")
 UPPER, LOWER = 1, 2  # drivingDirection
 
 
@@ -73,25 +73,25 @@ def _number(path: Path, row: int, record: dict[str, str], key: str) -> float:
     return value
 
 
-def read_recording_meta(path: Path) -> tuple[int, int]:
-    """Numbers of upper and lower lane markings; refuses a frame rate other than 25 Hz."""
+def read_recording_meta(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Image y of the upper and lower lane markings; refuses a frame rate other than 25 Hz."""
     record = _read_dicts(path)[0]
     rate = _number(path, 2, record, "frameRate")
     if rate != HIGHD_HZ:
         raise ConvertError(f"{path}: row 2: field frameRate is {rate:g} Hz, highD recordings are {HIGHD_HZ} Hz")
-    counts = []
+    markings = []
     for key in ("upperLaneMarkings", "lowerLaneMarkings"):
         if key not in record or record[key] is None:
             raise ConvertError(f"{path}: missing field {key}")
         try:
-            markings = [float(v) for v in record[key].split(";")]
+            values = np.array([float(v) for v in record[key].split(";")])
         except ValueError:
             raise ConvertError(f"{path}: row 2: field {key} is not a ';'-separated list of numbers: "
                                f"{record[key]!r}") from None
-        if len(markings) < 2:
-            raise ConvertError(f"{path}: row 2: field {key} needs at least 2 markings (1 lane), got {record[key]!r}")
-        counts.append(len(markings))
-    return counts[0], counts[1]
+        if len(values) < 2 or np.any(np.diff(values) <= 0):
+            raise ConvertError(f"{path}: row 2: field {key} needs at least 2 increasing markings, got {record[key]!r}")
+        markings.append(values)
+    return markings[0], markings[1]
 
 
 def read_directions(path: Path) -> dict[int, int]:
@@ -114,31 +114,38 @@ def _header(path: Path) -> list[str]:
     return header
 
 
-def lane_numbers(path: Path, rows: np.ndarray, lane_id: np.ndarray, direction: np.ndarray,
-                 n_upper: int, n_lower: int) -> np.ndarray:
-    """citsim lane numbers (0 = leftmost in the direction of travel) from highD laneIds."""
-    upper = direction == UPPER
-    lane = np.where(upper, n_upper - lane_id, lane_id - n_upper - 2)
-    lanes_in_direction = np.where(upper, n_upper - 1, n_lower - 1)
-    bad = (lane < 0) | (lane >= lanes_in_direction)
-    if bad.any():
-        i = int(np.argmax(bad))
-        side = "upper" if upper[i] else "lower"
-        raise ConvertError(f"{path}: row {rows[i]}: field laneId {lane_id[i]} is no {side} lane of this recording "
-                           f"({n_upper} upper and {n_lower} lower lane markings)")
+def lane_numbers(path: Path, rows: np.ndarray, y_centre: np.ndarray, direction: np.ndarray,
+                 upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
+    """citsim lane numbers (0 = leftmost in the direction of travel) from the image y of the box centres.
+
+    A centre up to half a lane outside the outer markings counts in the edge lane; further out is an error.
+    """
+    is_upper = direction == UPPER
+    lane = np.empty(len(y_centre), np.int64)
+    for sel, markings, flip in ((is_upper, upper, True), (~is_upper, lower, False)):
+        lanes = len(markings) - 1
+        index = np.searchsorted(markings, y_centre[sel]) - 1
+        margin = 0.5 * float(np.min(np.diff(markings)))
+        outside = (y_centre[sel] < markings[0] - margin) | (y_centre[sel] > markings[-1] + margin)
+        if outside.any():
+            i = int(np.flatnonzero(sel)[np.argmax(outside)])
+            side = "upper" if flip else "lower"
+            raise ConvertError(f"{path}: row {rows[i]}: fields y, height put the vehicle centre at y = "
+                               f"{y_centre[i]:.2f} m, outside the {side} lane markings {markings.tolist()}")
+        index = np.clip(index, 0, lanes - 1)
+        lane[sel] = lanes - 1 - index if flip else index
     return lane
 
 
 def read_highd(path: Path) -> Iterator[Tracks]:
     """The two driving directions of one highD recording, each as 5 Hz tracks."""
     meta_path, recording_path = meta_paths(path)
-    n_upper, n_lower = read_recording_meta(recording_path)
+    upper, lower = read_recording_meta(recording_path)
     directions = read_directions(meta_path)
     header = _header(path)
     cols, rows = read_columns(path, header, TRACKS_USED, delimiter=",", skip_lines=1)
     vehicle = integer_column(path, rows, "id", cols["id"], minimum=0)
     frame = integer_column(path, rows, "frame", cols["frame"], minimum=0)
-    lane_id = integer_column(path, rows, "laneId", cols["laneId"])
     length = positive_column(path, rows, "width", cols["width"])
     width = positive_column(path, rows, "height", cols["height"])
     known_ids = np.array(sorted(directions), np.int64)
@@ -148,10 +155,11 @@ def read_highd(path: Path) -> Iterator[Tracks]:
         i = int(np.argmax(unknown))
         raise ConvertError(f"{path}: row {rows[i]}: vehicle id {vehicle[i]} has no row in {meta_path.name}")
     direction = np.array([directions[v] for v in known_ids.tolist()], np.int64)[slot]
-    lane = lane_numbers(path, rows, lane_id, direction, n_upper, n_lower)
+    y_centre = cols["y"] + 0.5 * width
+    lane = lane_numbers(path, rows, y_centre, direction, upper, lower)
     sign = np.where(direction == UPPER, -1.0, 1.0)
     x = sign * (cols["x"] + 0.5 * length)
-    y = sign * (cols["y"] + 0.5 * width)
+    y = sign * y_centre
     for side, name in ((UPPER, "upper"), (LOWER, "lower")):
         sel = direction == side
         if not sel.any():
