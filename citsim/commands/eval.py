@@ -16,7 +16,7 @@ from citsim.training.data import load_samples
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", required=True, help=f"one of {', '.join(PREDICTORS)}")
     parser.add_argument("--checkpoint", help="checkpoint folder (default: the shipped weights of --model)")
-    parser.add_argument("--data", required=True, help=".citsim file to evaluate on")
+    parser.add_argument("--data", nargs="+", required=True, help=".citsim file(s) to evaluate on")
     parser.add_argument("--rough-plan", action="store_true",
                         help="condition on the 5 rough 1 Hz waypoints of the ego future (densified), not the full one")
     parser.add_argument("--batch-size", type=int, default=64)
@@ -35,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
         if name != args.model:
             raise CheckpointError(f"{folder}: holds model {name!r}, not {args.model!r}")
     arrays = load_samples(args.data)
-    result = {"model": args.model, "plan": "rough" if args.rough_plan else "full", "data": str(args.data),
+    result = {"model": args.model, "plan": "rough" if args.rough_plan else "full", "data": [str(p) for p in args.data],
               **evaluate(model, arrays, rough=args.rough_plan, batch_size=args.batch_size, progress=True)}
     print(json.dumps(result, indent=2) if args.json else markdown_table([result]))
     return 0

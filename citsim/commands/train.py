@@ -13,8 +13,8 @@ from citsim.training.loop import train
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, required=True, help="experiments/configs/NAME.toml")
-    parser.add_argument("--data", type=Path, required=True, help="training .citsim file")
-    parser.add_argument("--val", type=Path, required=True, help="validation .citsim file (early stopping)")
+    parser.add_argument("--data", type=Path, nargs="+", required=True, help="training .citsim file(s)")
+    parser.add_argument("--val", type=Path, nargs="+", required=True, help="validation .citsim file(s) (early stopping)")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder (checkpoint, log); an unfinished run there is resumed")
     parser.add_argument("--json", action="store_true", help="print the run summary as JSON")

@@ -35,6 +35,7 @@ class TrainSettings:
     rough_prob: float = 0.5  # share of training plans passed through the rough 1 Hz waypoints
     threads: int = 1
     max_minutes: float = 15.0  # stop after the epoch that passes this
+    branches: bool = True  # train on counterfactual branch samples too (False: factual only)
 
 
 @dataclass(frozen=True)
@@ -53,8 +54,9 @@ def _settings(path: Path, table: dict) -> TrainSettings:
     if unknown:
         raise ConfigError(f"{path}: unknown [train] key(s) {unknown}; valid: {', '.join(known)}")
     for key, value in table.items():
-        expected = {"int": int, "float": (int, float)}[known[key].type]
-        if isinstance(value, bool) or not isinstance(value, expected):
+        kind = known[key].type
+        expected = {"int": int, "float": (int, float), "bool": bool}[kind]
+        if isinstance(value, bool) != (kind == "bool") or not isinstance(value, expected):
             raise ConfigError(f"{path}: [train] {key} must be {known[key].type}, got {value!r}")
     settings = TrainSettings(**table)
     if settings.batch_size < 1 or settings.threads < 1 or settings.mse_epochs < 0 or settings.nll_epochs < 0:

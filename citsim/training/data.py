@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,6 +10,7 @@ import torch
 
 from citsim.models.batch import ModelInput, model_input, roughen
 from envs.dataset import DatasetReader
+from envs.scene import FRAME_DT, Scene
 
 
 @dataclass(frozen=True)
@@ -19,12 +21,23 @@ class Truth:
     longitudinal: torch.Tensor  # (T,) long
 
 
-def load_samples(path) -> dict[str, np.ndarray]:
-    """All samples of a ``.citsim`` file whose ego future is complete and that have a target."""
-    arrays = DatasetReader(path).read_all()
+def load_samples(paths, branches: bool = True) -> dict[str, np.ndarray]:
+    """Samples of one or more ``.citsim`` files whose ego future is complete and that have a target.
+
+    ``branches=False`` keeps the factual samples only (``branch == -1``).
+    """
+    paths = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
+    parts = [DatasetReader(p).read_all() for p in paths]
+    names = set(parts[0])
+    for p, part in zip(paths, parts):
+        if set(part) != names:
+            raise ValueError(f"{p}: fields differ from {paths[0]}")
+    arrays = {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
     usable = arrays["future_mask"][:, 0].all(1) & (arrays["is_target"] & arrays["agent_mask"]).any(1)
+    if not branches:
+        usable &= arrays["branch"] < 0
     if not usable.any():
-        raise ValueError(f"{path}: no sample has a complete ego future and a target")
+        raise ValueError(f"{', '.join(map(str, paths))}: no usable sample (complete ego future and a target)")
     return {name: a[usable] for name, a in arrays.items()}
 
 
@@ -51,3 +64,12 @@ def make_batch(arrays: dict[str, np.ndarray], idx: np.ndarray, rough: np.ndarray
         longitudinal=torch.from_numpy(arrays["longitudinal_maneuver"][sample, a].astype(np.int64)),
     )
     return inp, truth
+
+
+def sample_scene(arrays: dict[str, np.ndarray], i: int) -> Scene:
+    """Sample ``i`` as the Scene a planner would have seen (its occupied agent slots)."""
+    present = arrays["agent_mask"][i]
+    size = arrays["size"][i, present]
+    return Scene(float(arrays["frame"][i]) * FRAME_DT, arrays["origin"][i], arrays["agent_id"][i, present],
+                 arrays["history"][i, present], arrays["history_mask"][i, present], arrays["lane"][i, present],
+                 size[:, 0], size[:, 1])

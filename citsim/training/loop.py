@@ -110,18 +110,20 @@ def train_epoch(net, opt, arrays, cfg: TrainConfig, epoch: int, phase: str, prog
     return total / max(steps, 1)
 
 
-def data_record(path: str | os.PathLike) -> dict:
-    reader = DatasetReader(path)
-    return {"path": str(path), "n_samples": len(reader), "metadata": reader.metadata}
+def data_record(paths) -> list[dict]:
+    """Where the data came from (file, sample count, collection metadata with the seeds)."""
+    paths = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
+    return [{"path": str(p), "n_samples": len(r), "metadata": r.metadata} for p, r in
+            ((p, DatasetReader(p)) for p in paths)]
 
 
-def train(cfg: TrainConfig, data: str | os.PathLike, val: str | os.PathLike, out: str | os.PathLike,
+def train(cfg: TrainConfig, data, val, out: str | os.PathLike,
           progress: bool = True, log=sys.stderr) -> dict:
-    """Train per ``cfg``; returns the summary also stored in OUT/config.json."""
+    """Train per ``cfg`` on ``data`` (one or more files), early-stopping on ``val``; returns a summary."""
     s = cfg.train
     out = Path(out)
     torch.set_num_threads(s.threads)
-    train_arrays, val_arrays = load_samples(data), load_samples(val)
+    train_arrays, val_arrays = load_samples(data, branches=s.branches), load_samples(val)
     torch.manual_seed(s.seed)
     net = ConditionalNet(cfg.spec)
     opt = torch.optim.Adam(net.parameters(), lr=s.learning_rate)

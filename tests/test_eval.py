@@ -1,0 +1,88 @@
+"""Open-loop evaluation: metric definitions on hand-made samples and the eval command's output."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from citsim.cli import main
+from citsim.evaluation import evaluate
+from citsim.training.data import load_samples
+from citsim.training.synthetic import synthetic_samples
+from envs.dataset import DatasetWriter, sample_fields
+
+
+def two_branches(offset: float = 3.0) -> dict[str, np.ndarray]:
+    """One branching state, two branches; in branch 1 the only target ends up ``offset`` m further back."""
+    d = synthetic_samples(2, seed=0, max_agents=4)
+    d["agent_mask"][:] = [True, True, False, False]
+    d["is_target"][:] = [False, True, False, False]
+    for k in ("history", "future"):
+        d[k][1] = d[k][0]
+    d["history"][:, 1] = d["history"][0, 1]
+    now = d["history"][0, 1, -1]
+    t = np.arange(1, 26) * 0.2
+    cv = now[:2] + now[2:4] * t[:, None]
+    d["future"][0, 1] = cv
+    d["future"][1, 1] = cv - [offset, 0.0]
+    d["lateral_maneuver"][:] = 0
+    d["longitudinal_maneuver"][:] = 0
+    d["branch"][:] = [0, 1]
+    d["group"][:] = 7
+    d["branch_crashed"][:] = False
+    return d
+
+
+def test_constant_velocity_metrics_on_two_counterfactual_branches():
+    r = evaluate("cv", two_branches(3.0), rough=False)
+    assert r["n_samples"] == 2 and r["n_targets"] == 2
+    np.testing.assert_allclose(r["rmse_m"], np.sqrt(9.0 / 2), rtol=1e-5)  # errors 0 and 3 m at every horizon
+    assert r["maneuver_accuracy"] == 1.0
+    assert r["cf_pairs"] == 1
+    assert r["cf_reaction_ade_m"] == pytest.approx(1.5, rel=1e-5)
+    # a marginal predictor predicts no difference: its sensitivity error is the true difference
+    assert r["cf_true_difference_m"] == pytest.approx(3.0, rel=1e-5)
+    assert r["cf_sensitivity_error_m"] == pytest.approx(3.0, rel=1e-5)
+
+
+def test_crashed_branches_are_left_out_of_the_counterfactual_figures():
+    d = two_branches()
+    d["branch_crashed"][1] = True
+    r = evaluate("cv", d, rough=False)
+    assert r["cf_targets"] == 1 and "cf_pairs" not in r
+
+
+def test_eval_command_json_and_table(tmp_path, capsys):
+    path = tmp_path / "cf.citsim"
+    with DatasetWriter(path, sample_fields(4)) as w:
+        w.append(two_branches())
+    assert main(["eval", "--model", "cv", "--data", str(path), "--rough-plan", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    for key in ("model", "n_samples", "rmse_m", "nll", "min_ade_m", "min_fde_m", "maneuver_accuracy",
+                "cf_sensitivity_error_m"):
+        assert key in doc
+    assert len(doc["rmse_m"]) == 5 and doc["plan"] == "rough"
+    assert main(["eval", "--model", "cv", "--data", str(path)]) == 0
+    assert "| cv | full | 2.12/" in capsys.readouterr().out
+
+
+def test_eval_command_refuses_unknown_models_and_missing_weights(tmp_path, capsys):
+    path = tmp_path / "s.citsim"
+    with DatasetWriter(path, sample_fields(8)) as w:
+        w.append(synthetic_samples(4))
+    assert main(["eval", "--model", "lstm", "--data", str(path)]) == 2
+    assert "valid: cv, cit" in capsys.readouterr().err
+    assert main(["eval", "--model", "cit", "--checkpoint", str(tmp_path / "none"), "--data", str(path)]) == 2
+    assert "no checkpoint folder" in capsys.readouterr().err
+
+
+def test_factual_only_loading_drops_branches(tmp_path):
+    path = tmp_path / "cf.citsim"
+    d = two_branches()
+    d["branch"][0] = -1
+    with DatasetWriter(path, sample_fields(4)) as w:
+        w.append(d)
+    assert len(load_samples(path)["branch"]) == 2
+    assert load_samples(path, branches=False)["branch"].tolist() == [-1]

@@ -1,0 +1,157 @@
+"""Training: config files, a tiny run that learns, resuming, and checkpoints that refuse bad files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from citsim.models.checkpoint import CheckpointError, load_model, save_model
+from citsim.models.network import ConditionalNet
+from citsim.models.specs import model_spec
+from citsim.predictors.registry import load_predictor
+from citsim.training import loop
+from citsim.training.config import ConfigError, load_config
+from citsim.training.data import sample_scene
+from citsim.training.synthetic import synthetic_samples
+from envs.dataset import DatasetWriter, sample_fields
+
+SMALL_SPEC = """
+[model.spec]
+conv_dim = 8
+enc_dim = 16
+grid_embed = 8
+grid_dim = 4
+attn_dim = 8
+trans_dim = 4
+intention_dim = 16
+dec_hidden = 16
+"""
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("data")
+    for name, n, seed in (("train", 64, 0), ("val", 16, 1)):
+        with DatasetWriter(folder / f"{name}.citsim", sample_fields(8), {"seeds": [seed]}) as w:
+            w.append(synthetic_samples(n, seed))
+    return folder
+
+
+def write_config(path, model="cit", **train):
+    lines = [f'[model]\nname = "{model}"', SMALL_SPEC, "[train]"]
+    lines += [f"{k} = {json.dumps(v)}" for k, v in {"batch_size": 16, "mse_epochs": 1, "nll_epochs": 2,
+                                                    **train}.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_tiny_training_run_lowers_the_loss(data, tmp_path):
+    cfg = load_config(write_config(tmp_path / "c.toml", "cit", mse_epochs=0, nll_epochs=4, patience=10,
+                                   learning_rate=0.003))
+    summary = loop.train(cfg, data / "train.citsim", data / "val.citsim", tmp_path / "run", progress=False)
+    log = [json.loads(line) for line in (tmp_path / "run" / loop.LOG_FILE).read_text().splitlines()]
+    assert [r["epoch"] for r in log] == [1, 2, 3, 4]
+    assert log[-1]["train_loss"] < log[0]["train_loss"]
+    assert log[-1]["val_nll"] < log[0]["val_nll"]
+    assert summary["best_epoch"] is not None
+    name, net, config = load_model(tmp_path / "run")
+    assert name == "cit" and config["data"]["train"][0]["metadata"] == {"seeds": [0]}
+
+
+def test_resumed_run_ends_where_an_uninterrupted_one_does(data, tmp_path, monkeypatch):
+    cfg = load_config(write_config(tmp_path / "c.toml", "cit_v2", patience=10))
+    loop.train(cfg, data / "train.citsim", data / "val.citsim", tmp_path / "full", progress=False)
+
+    real_epoch, calls = loop.train_epoch, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_epoch(*args, **kwargs)
+
+    monkeypatch.setattr(loop, "train_epoch", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        loop.train(cfg, data / "train.citsim", data / "val.citsim", tmp_path / "resumed", progress=False)
+    monkeypatch.setattr(loop, "train_epoch", real_epoch)
+    loop.train(cfg, data / "train.citsim", data / "val.citsim", tmp_path / "resumed", progress=False)
+    a, b = load_model(tmp_path / "full" / "last")[1], load_model(tmp_path / "resumed" / "last")[1]
+    for (key, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+        torch.testing.assert_close(x, y, msg=key)
+
+
+def test_a_run_folder_of_another_config_is_refused(data, tmp_path):
+    out = tmp_path / "run"
+    loop.train(load_config(write_config(tmp_path / "a.toml", "cslstm", nll_epochs=1)), data / "train.citsim",
+               data / "val.citsim", out, progress=False)
+    other = load_config(write_config(tmp_path / "b.toml", "cslstm", nll_epochs=1, learning_rate=0.01))
+    with pytest.raises(CheckpointError, match="another config"):
+        loop.train(other, data / "train.citsim", data / "val.citsim", out, progress=False)
+
+
+def test_config_errors_name_the_key(tmp_path):
+    bad = write_config(tmp_path / "c.toml", "cit", epochs=3)
+    with pytest.raises(ConfigError, match=r"unknown \[train\] key\(s\) \['epochs'\]"):
+        load_config(bad)
+    (tmp_path / "d.toml").write_text('[model]\nname = "citt"\n')
+    with pytest.raises(ConfigError, match="valid: cit, cit_v1"):
+        load_config(tmp_path / "d.toml")
+    (tmp_path / "e.toml").write_text('[model]\nname = "cit"\n[train]\nbatch_size = "big"\n')
+    with pytest.raises(ConfigError, match="batch_size must be int"):
+        load_config(tmp_path / "e.toml")
+
+
+def _saved(tmp_path, name="pip"):
+    torch.manual_seed(0)
+    save_model(tmp_path / "ckpt", name, ConditionalNet(model_spec(name)))
+    return tmp_path / "ckpt"
+
+
+def test_checkpoint_round_trip_through_the_registry(tmp_path):
+    folder = _saved(tmp_path)
+    predictor = load_predictor("pip", folder)
+    assert predictor.name == "pip" and predictor.conditional
+    with pytest.raises(CheckpointError, match="holds model 'pip', not 'cit'"):
+        load_predictor("cit", folder)
+    with pytest.raises(ValueError, match="unknown predictor 'cits'; valid: cv, cit"):
+        load_predictor("cits")
+
+
+def test_checkpoint_whose_config_does_not_match_the_weights_is_refused(tmp_path):
+    folder = _saved(tmp_path)
+    config = json.loads((folder / "config.json").read_text())
+    config["spec"]["dec_hidden"] = 64
+    (folder / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match=r"shape mismatch \['decoder"):
+        load_model(folder)
+    config["spec"]["use_future"] = False
+    config["spec"]["interaction"] = "none"
+    config["spec"]["dec_hidden"] = 128
+    (folder / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match=r"unexpected tensors \['future_pool"):
+        load_model(folder)
+
+
+def test_truncated_or_foreign_weights_are_refused(tmp_path):
+    folder = _saved(tmp_path)
+    weights = folder / "model.safetensors"
+    raw = weights.read_bytes()
+    weights.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(CheckpointError, match="truncated"):
+        load_model(folder)
+    weights.write_bytes(b"\x80\x04pickle, not safetensors")
+    with pytest.raises(CheckpointError, match="unreadable"):
+        load_model(folder)
+
+
+def test_predictions_are_deterministic(tmp_path):
+    folder = _saved(tmp_path, "cit")
+    d = synthetic_samples(1, seed=5)
+    scene = sample_scene(d, 0)
+    plans = np.zeros((2, 5, 2)) + np.arange(1, 6)[None, :, None] * [[20.0, 0.0]]
+    a = load_predictor("cit", folder).predict(scene, plans)
+    b = load_predictor("cit", folder).predict(scene, plans)
+    np.testing.assert_array_equal(a.mean, b.mean)
