@@ -31,6 +31,10 @@ class ProposalConfig:
     hard_brake_decel: float = 6.0
     slow_factor: float = 0.75  # "slow" candidates aim at this share of the desired speed
     speed_limit_mps: float = 35.0
+    idm_time_headway_s: float = 1.5  # the IDM-driven profiles follow the target lane's leader
+    idm_min_gap_m: float = 4.0
+    idm_comfort_decel: float = 2.0
+    idm_max_decel: float = 3.5  # harder braking is left to the brake candidates
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,7 @@ class CostWeights:
 @dataclass(frozen=True)
 class CostConfig:
     weights: CostWeights = field(default_factory=CostWeights)
+    risk_time_constant_s: float = 2.0  # the risk term weighs frame t by exp(-t / this): later frames get replanned
     ttc_horizon_s: float = 2.0  # keep at least this much time headway to vehicles on the path
     ttc_rear_factor: float = 0.5  # vehicles closing from behind count this much
     lateral_margin_m: float = 0.3  # sideways clearance that still counts as "on the path"

@@ -45,12 +45,16 @@ class Decision:
 
 
 class Planner:
-    """PDM-Closed-style planner around any ``Predictor``."""
+    """PDM-Closed-style planner around any ``Predictor``.
+
+    ``max_vehicles`` > 0 compiles the cost for every padded vehicle count up to it now, so
+    that no cycle pays for it.
+    """
 
     ego_kind = "tracker"
 
     def __init__(self, name: str, predictor: Predictor, layout: RoadLayout, desired_speed: float,
-                 config: PlannerConfig | None = None, replan_period_s: float | None = None):
+                 config: PlannerConfig | None = None, replan_period_s: float | None = None, max_vehicles: int = 0):
         self.name = name
         self.predictor = predictor
         self.layout = layout
@@ -60,6 +64,8 @@ class Planner:
         k = self.config.proposal.num_candidates
         self.refiner = TrajectoryRefiner(self.config.refine, k)
         self.cost = CostModel(self.config.cost, k)
+        if max_vehicles:
+            self.cost.warm_up(max_vehicles)
         self._goal_lanes = goal_lanes(layout)
         self.fallbacks = 0
 

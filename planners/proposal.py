@@ -1,11 +1,13 @@
 """Candidate rough plans: lane keep / change x target-speed profiles, 5 waypoints at 1 Hz.
 
-PDM-Closed's recipe (a few lateral choices times a few longitudinal ones)
+PDM-Closed's recipe (a few lateral choices times a few IDM speed targets)
 on citsim's lane numbers: each catalogue entry pairs a lateral choice
-(keep, left, right) with a speed profile (cruise at the desired speed,
-hold the current one, slow, accelerate, brake, brake hard). The first K
-entries form the candidate set; a lane change is proposed only where the
-target lane exists and lies next to the ego's lane over the whole change.
+(keep, left, right) with a speed profile: cruise at the desired speed,
+hold the current one, slow, accelerate (each driven by IDM behind the
+target lane's leader, or before the lane's end), brake, brake hard
+(constant deceleration). The first K entries form the candidate set; a
+lane change is proposed only where the target lane exists and lies next
+to the ego's lane over the whole change.
 """
 
 from __future__ import annotations
@@ -67,6 +69,46 @@ class Proposals:
         return len(self.keys)
 
 
+def idm_profile(v0: float, target: np.ndarray, accel: np.ndarray, gap0: np.ndarray, leader_speed: np.ndarray,
+                config: ProposalConfig) -> np.ndarray:
+    """(K, F) speeds of IDM followers (one per candidate) behind leaders moving at constant speed.
+
+    ``gap0`` is each candidate's bumper gap to its leader now (inf: none), ``leader_speed`` its speed.
+    """
+    c = config
+    v = np.full(len(target), v0, dtype=np.float64)
+    gap = np.asarray(gap0, dtype=np.float64).copy()
+    desired = np.maximum(target, 0.1)
+    comfort = np.sqrt(np.maximum(accel, 0.1) * c.idm_comfort_decel)
+    speeds = np.empty((len(target), FUTURE_FRAMES))
+    for f in range(FUTURE_FRAMES):
+        wanted = c.idm_min_gap_m + np.maximum(0.0, v * c.idm_time_headway_s + v * (v - leader_speed) / (2 * comfort))
+        interaction = np.where(np.isfinite(gap), (wanted / np.maximum(gap, 0.5)) ** 2, 0.0)
+        acc = np.maximum(accel, 0.1) * (1.0 - (v / desired) ** 4 - interaction)
+        acc = np.clip(acc, -c.idm_max_decel, np.maximum(accel, 0.0))
+        v_next = np.maximum(v + acc * FRAME_DT, 0.0)
+        gap = gap + (leader_speed - 0.5 * (v + v_next)) * FRAME_DT
+        v = speeds[:, f] = v_next
+    return speeds
+
+
+def leaders(scene: Scene, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bumper gap (K,) and speed (K,) of the nearest vehicle ahead in each candidate's lane (inf gap: none).
+
+    A lane's end is no leader: candidates that run past it pay the cost's road term, and the brake
+    candidates stop before it.
+    """
+    now, lane_now = scene.current, scene.lane[:, -1].astype(np.int64)
+    half = (scene.length[0] + scene.length) / 2
+    ahead = (now[None, 1:, 0] > 0) & (lane_now[None, 1:] == lanes[:, None])  # (K, A-1)
+    gaps = np.where(ahead, now[None, 1:, 0] - half[None, 1:], np.inf)
+    if gaps.shape[1] == 0:
+        return np.full(len(lanes), np.inf), np.zeros(len(lanes))
+    nearest = np.argmin(gaps, axis=1)
+    gap = gaps[np.arange(len(lanes)), nearest]
+    return gap, np.where(np.isfinite(gap), now[1:, 2][nearest], 0.0)
+
+
 def speed_profile(v0: float, target: np.ndarray, accel: np.ndarray, decel: np.ndarray) -> np.ndarray:
     """(K, F) speeds ramping linearly from ``v0`` to each target at the given rates."""
     change = np.clip(target[:, None] - v0, -decel[:, None] * FRAME_TIMES, accel[:, None] * FRAME_TIMES)
@@ -87,26 +129,33 @@ def lateral_path(layout: RoadLayout, ego: EgoState, lane: int, xs: np.ndarray, d
     return layout.lane_centre_y(lane, xs) + offset_now * (1.0 - blend)
 
 
-def lane_change_allowed(layout: RoadLayout, from_lane: int, to_lane: int, xs: np.ndarray) -> bool:
-    """``to_lane`` exists at every x of the change and lies next to ``from_lane`` there."""
+def lane_change_allowed(layout: RoadLayout, from_lane: int, to_lane: int, xs: np.ndarray, change_s: float) -> bool:
+    """``to_lane`` exists at every waypoint and lies next to ``from_lane`` while the change lasts."""
     if to_lane < 0 or to_lane > layout.main_lanes:
         return False
     if not all(layout.lane_exists(to_lane, float(x)) for x in xs[ROUGH_FRAME_INDEX]):
         return False
-    gap = np.abs(layout.lane_centre_y(to_lane, xs) - layout.lane_centre_y(from_lane, xs))
+    during = xs[FRAME_TIMES <= change_s + 1e-9]
+    gap = np.abs(layout.lane_centre_y(to_lane, during) - layout.lane_centre_y(from_lane, during))
     return bool(np.all(np.abs(gap - LANE_WIDTH) <= ADJACENT_TOLERANCE_M))
 
 
-def _targets(profile: str, v0: float, desired: float, c: ProposalConfig) -> tuple[float, float, float]:
-    """(target speed, acceleration rate, deceleration rate) of a speed profile."""
+def change_duration(layout: RoadLayout, ego: EgoState, lane: int, config: ProposalConfig) -> float:
+    """A lane change lasts ``lane_change_s`` for a full lane width, less when the ego is already partway."""
+    remaining = abs(float(layout.lane_centre_y(lane, ego.position[0])) - ego.position[1]) / LANE_WIDTH
+    return config.lane_change_s * float(np.clip(remaining, 0.4, 1.0))
+
+
+def _targets(profile: str, v0: float, desired: float, c: ProposalConfig) -> tuple[float, float, float, bool]:
+    """(target speed, acceleration rate, deceleration rate, follows the leader with IDM) of a speed profile."""
     limit = c.speed_limit_mps
     return {
-        "cruise": (desired, c.cruise_accel, c.cruise_decel),
-        "hold": (v0, 0.0, 0.0),
-        "slow": (c.slow_factor * desired, c.cruise_accel, c.cruise_decel),
-        "accelerate": (min(desired + c.accelerate_extra_mps, limit), c.accelerate_accel, c.cruise_decel),
-        "brake": (0.0, 0.0, c.brake_decel),
-        "hard_brake": (0.0, 0.0, c.hard_brake_decel),
+        "cruise": (desired, c.cruise_accel, c.cruise_decel, True),
+        "hold": (max(v0, 1.0), c.cruise_accel, c.cruise_decel, True),
+        "slow": (c.slow_factor * desired, c.cruise_accel, c.cruise_decel, True),
+        "accelerate": (min(desired + c.accelerate_extra_mps, limit), c.accelerate_accel, c.cruise_decel, True),
+        "brake": (0.0, 0.0, c.brake_decel, False),
+        "hard_brake": (0.0, 0.0, c.hard_brake_decel, False),
     }[profile]
 
 
@@ -114,28 +163,24 @@ def propose(scene: Scene, layout: RoadLayout, desired_speed: float, config: Prop
     """The candidate set for the ego of ``scene`` (world coordinates)."""
     if not 1 <= config.num_candidates <= len(CATALOGUE):
         raise ValueError(f"proposal.num_candidates must be in [1, {len(CATALOGUE)}], got {config.num_candidates}")
-    return propose_entries(EgoState.from_scene(scene), layout, desired_speed, config,
-                           np.arange(config.num_candidates))
-
-
-def propose_entries(ego: EgoState, layout: RoadLayout, desired_speed: float, config: ProposalConfig,
-                    keys: np.ndarray) -> Proposals:
-    """Rough plans for the catalogue entries ``keys``, dropping lane changes that are not allowed."""
+    ego = EgoState.from_scene(scene)
+    keys = np.arange(config.num_candidates)
     v0 = float(np.hypot(*ego.velocity))
     params = np.array([_targets(CATALOGUE[k][1], v0, desired_speed, config) for k in keys])
-    speeds = speed_profile(v0, params[:, 0], params[:, 1], params[:, 2])
+    lanes = ego.lane + np.array([LATERAL[CATALOGUE[k][0]] for k in keys])
+    gap, leader_speed = leaders(scene, lanes)
+    follows = params[:, 3].astype(bool)
+    speeds = np.where(follows[:, None], idm_profile(v0, params[:, 0], params[:, 1], gap, leader_speed, config),
+                      speed_profile(v0, params[:, 0], params[:, 1], params[:, 2]))
     xs = ego.position[0] + distance_along(v0, speeds)  # (K, F)
-    rough, kept, lanes = [], [], []
+    rough, kept = [], []
     for i, key in enumerate(keys):
         lateral = LATERAL[CATALOGUE[key][0]]
-        lane = ego.lane + lateral
-        if lateral and not lane_change_allowed(layout, ego.lane, lane, xs[i]):
+        duration = change_duration(layout, ego, int(lanes[i]), config) if lateral else config.recentre_s
+        if lateral and not lane_change_allowed(layout, ego.lane, int(lanes[i]), xs[i], duration):
             continue
-        duration = config.lane_change_s if lateral else config.recentre_s
-        ys = lateral_path(layout, ego, lane, xs[i], duration)
+        ys = lateral_path(layout, ego, int(lanes[i]), xs[i], duration)
         rough.append(np.stack([xs[i], ys], axis=1)[ROUGH_FRAME_INDEX])
         kept.append(i)
-        lanes.append(lane)
     kept = np.array(kept, dtype=np.int64)
-    return Proposals(np.array(rough).reshape(-1, len(PLAN_TIMES), 2), np.asarray(keys)[kept],
-                     np.array(lanes, dtype=np.int64), params[kept, 0])
+    return Proposals(np.array(rough).reshape(-1, len(PLAN_TIMES), 2), keys[kept], lanes[kept], params[kept, 0])

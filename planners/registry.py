@@ -77,8 +77,9 @@ def build_planner(name: str, episode, config: PlannerConfig | None = None) -> Pl
     scenario, layout = episode.scenario, episode.world.layout
     if name == "idm":
         return None
+    vehicles = scenario.vehicles_count  # the traffic window never holds more
     if name == "oracle":
         return Planner(name, OracleResponses(episode), layout, scenario.ego_target_speed_mps, config,
-                       replan_period_s=config.oracle_replan_period_s)
+                       replan_period_s=config.oracle_replan_period_s, max_vehicles=vehicles)
     predictor = ConstantVelocity() if name == "cv" else learned_predictor(name)
-    return Planner(name, predictor, layout, scenario.ego_target_speed_mps, config)
+    return Planner(name, predictor, layout, scenario.ego_target_speed_mps, config, max_vehicles=vehicles)

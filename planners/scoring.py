@@ -11,7 +11,9 @@ Terms (per candidate):
   vehicle, from each mode's Gaussian (the probability that the other's
   centre lies in the Minkowski sum of both footprints, x and y treated as
   independent), mixed over modes by their probabilities and combined over
-  vehicles as 1 - prod(1 - p);
+  vehicles as 1 - prod(1 - p); in the cost each frame counts with a weight
+  exp(-t / tau), since later frames are replanned before they come (the
+  undiscounted worst frame is reported and bounds the fallback);
 - ttc: squared intrusion into a time-to-collision buffer (closing speed x
   horizon minus bumper gap) against every mode's mean, for vehicles on the
   ego's path ahead (and, discounted, behind);
@@ -100,6 +102,11 @@ class CostModel:
             self._compiled[n] = _Compiled(*self._build(n))
         return self._compiled[n]
 
+    def warm_up(self, max_vehicles: int) -> None:
+        """Compile the cost for every padded vehicle count up to ``max_vehicles``."""
+        for vehicles in range(VEHICLE_BUCKET, max_vehicles + VEHICLE_BUCKET, VEHICLE_BUCKET):
+            self.compiled(vehicles)
+
     def _build(self, n: int) -> tuple[ca.Function, ca.Function]:
         c, w = self.config, self.config.weights
         k, f, m = self.max_candidates, FUTURE_FRAMES, NUM_MODES
@@ -137,6 +144,8 @@ class CostModel:
         survive = ca.mtimes(by_candidate, ca.log(1 - ca.fmin(overlap, 1 - 1e-9)))
         frame_risk = 1 - ca.exp(survive)  # (K, F)
         risk = _fold(frame_risk, ca.fmax)
+        discount = ca.repmat(ca.DM(np.exp(-np.arange(1, f + 1) * FRAME_DT / c.risk_time_constant_s)).T, k, 1)
+        discounted_risk = _fold(frame_risk * discount, ca.fmax)
 
         # time to collision against every mode's mean, for vehicles on the ego's path
         on_path = 1 / (1 + ca.exp(-(hw + c.lateral_margin_m - ca.fabs(dy)) / 0.25))
@@ -164,7 +173,7 @@ class CostModel:
         ramp = ca.DM(np.arange(1, f + 1) / f).T
         lane = ca.sum2(ca.repmat(ramp, k, 1) * ((Y - LANE_Y) / (LANE_WIDTH / 2)) ** 2) / f
         road = ca.sum2(OFFROAD) / f
-        terms = ca.horzcat(risk, ttc, progress, shortfall + 4 * excess, comfort, lane, road, ROUTE)
+        terms = ca.horzcat(discounted_risk, ttc, progress, shortfall + 4 * excess, comfort, lane, road, ROUTE)
         weights = ca.DM([[getattr(w, t) for t in TERMS]])
         total = ca.mtimes(terms, weights.T)
         cost = ca.Function("cost", inputs, [total, terms, risk, min_ttc], names,
