@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from citsim.models.encoders import leaky
 
@@ -32,7 +33,6 @@ class DomainTransform(nn.Module):
 
     def forward(self, query: torch.Tensor, key_value: torch.Tensor) -> torch.Tensor:
         q, k, v = self._split(self.q(query)), self._split(self.k(key_value)), self._split(self.v(key_value))
-        weights = torch.softmax(q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5, -1)
-        attended = weights @ v  # (B, heads, Lq, d / heads); plain matmuls beat the fused kernel at these sizes
+        attended = F.scaled_dot_product_attention(q, k, v)  # (B, heads, Lq, d / heads)
         b, _, n, _ = attended.shape
         return leaky(self.fc(attended.transpose(1, 2).reshape(b, n, -1)))

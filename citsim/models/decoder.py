@@ -49,7 +49,7 @@ class ManeuverDecoder(nn.Module):
         self.longitudinal = nn.Linear(in_dim, N_LON)
         self.gates_in = nn.Linear(in_dim, 4 * hidden)
         self.gates_code = nn.Linear(N_LAT + N_LON, 4 * hidden, bias=False)
-        self.gates_hidden = nn.Linear(hidden, 4 * hidden, bias=False)
+        self.gates_hidden = nn.Parameter(torch.empty(hidden, 4 * hidden).uniform_(-hidden ** -0.5, hidden ** -0.5))
         self.out = nn.Linear(hidden, frames_per_step * GAUSS_PARAMS)
         self.register_buffer("codes", mode_codes(), persistent=False)
 
@@ -59,7 +59,7 @@ class ManeuverDecoder(nn.Module):
         c = torch.zeros_like(h)
         states = []
         for _ in range(self.steps):
-            i, f, g, o = (gates_in + self.gates_hidden(h)).chunk(4, 1)
+            i, f, g, o = torch.addmm(gates_in, h, self.gates_hidden).chunk(4, 1)
             c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
             h = torch.sigmoid(o) * torch.tanh(c)
             states.append(h)

@@ -1,0 +1,89 @@
+"""Latency of one batched prediction: 9 candidate plans x 20 surrounding vehicles, on the CPU.
+
+    .venv/bin/python experiments/bench_predictor.py [--model cit] [--threads 1] [--repeats 50] [--json]
+
+Builds a scene of the ego plus 20 vehicles (synthetic tracks: the
+simulator's traffic windows hold fewer vehicles), 9 rough plans (3 lanes x 3 speeds), and times
+``predictor.predict(scene, plans)`` (all K x N in one call, densification
+and conversion included). Uses the shipped weights when present, else an
+untrained network of the same size (the cost does not depend on the
+weights); the report says which.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+
+from citsim.models.network import ConditionalNet
+from citsim.models.specs import MODEL_SPECS
+from citsim.predictors.neural import NeuralPredictor
+from citsim.predictors.registry import PREDICTORS, WEIGHTS_DIR, load_predictor
+from citsim.training.data import sample_scene
+from citsim.training.synthetic import synthetic_samples
+from envs.plan import PLAN_TIMES
+from envs.scene import Scene
+
+CANDIDATES = 9
+VEHICLES = 20
+
+
+def bench_scene(seed: int = 0) -> Scene:
+    """The ego plus ``VEHICLES`` vehicles on 3 lanes within +-45 m (the simulator's windows hold fewer)."""
+    arrays = synthetic_samples(1, seed, max_agents=VEHICLES + 1)
+    arrays["agent_mask"][:] = True
+    arrays["history_mask"][:] = True
+    return sample_scene(arrays, 0)
+
+
+def candidate_plans(scene: Scene) -> np.ndarray:
+    speed = float(scene.history[0, -1, 2])
+    plans = [np.stack([(speed + dv) * PLAN_TIMES, np.full(5, dy) * np.minimum(PLAN_TIMES / 3, 1)], 1)
+             for dy in (-4.0, 0.0, 4.0) for dv in (-3.0, 0.0, 3.0)]
+    return np.stack(plans)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default="cit", choices=PREDICTORS)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    shipped = args.model == "cv" or (WEIGHTS_DIR / args.model).is_dir()
+    if shipped:
+        predictor = load_predictor(args.model)
+    else:
+        torch.manual_seed(0)
+        predictor = NeuralPredictor(args.model, ConditionalNet(MODEL_SPECS[args.model]))
+    scene = bench_scene()
+    plans = candidate_plans(scene)
+    for _ in range(5):
+        predictor.predict(scene, plans)
+    times = []
+    for _ in range(args.repeats):
+        start = time.perf_counter()
+        pred = predictor.predict(scene, plans)
+        times.append(time.perf_counter() - start)
+    result = {"model": args.model, "weights": "shipped" if shipped else "untrained", "threads": args.threads,
+              "candidates": CANDIDATES, "vehicles": len(pred.targets), "repeats": args.repeats,
+              "median_ms": 1000 * statistics.median(times), "p90_ms": 1000 * float(np.quantile(times, 0.9)),
+              "min_ms": 1000 * min(times)}
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"{args.model} ({result['weights']} weights, {args.threads} thread(s)): {CANDIDATES} plans x "
+              f"{result['vehicles']} vehicles, median {result['median_ms']:.1f} ms, p90 {result['p90_ms']:.1f} ms, "
+              f"min {result['min_ms']:.1f} ms over {args.repeats} calls", file=sys.stdout)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
