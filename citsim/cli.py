@@ -15,6 +15,7 @@ COMMANDS = {
     "eval": "citsim.commands.eval",
     "convert": "citsim.commands.convert",
     "view": "citsim.commands.view",
+    "bench": "citsim.commands.bench",
 }
 
 

@@ -1,0 +1,1 @@
+"""The closed-loop benchmark: suites of episodes, their results file, executors and the report."""

@@ -1,0 +1,117 @@
+"""Run a suite into a results folder: resume, execute what is missing, record the worst episodes."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from citsim.bench.execute import TIMING_KEYS, run_job, run_jobs
+from citsim.bench.results import ResultsFile
+from citsim.bench.suite import Suite, suite_to_json
+from citsim.bench.tables import rescore_against_oracle
+
+RECORDINGS_DIR = "recordings"
+RECORDINGS_INDEX = "index.json"
+
+
+@dataclass
+class BenchRun:
+    rows: list[dict]  # this suite's rows, in job order
+    ran: int = 0
+    resumed: int = 0
+    failures: list[tuple[str, str]] = field(default_factory=list)  # (key, traceback)
+    rejected: int = 0
+    foreign: int = 0  # rows in the file from other suites, kept but not reported
+
+
+def write_json_atomic(path: Path, document) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as out:
+        json.dump(document, out, indent=2, sort_keys=True)
+        out.write("\n")
+        out.flush()
+        os.fsync(out.fileno())
+    os.replace(tmp, path)
+
+
+def run_suite(suite: Suite, out: Path, log=sys.stderr, progress: bool = True) -> BenchRun:
+    """Execute every job of ``suite`` not yet in ``out/results.jsonl``; finished ones are skipped."""
+    jobs = suite.jobs()
+    wanted = {job["key"] for job in jobs}
+    with ResultsFile(out) as results:
+        found = results.open()
+        for r in found.rejected:
+            print(f"{results.path}:{r.line}: set aside ({r.reason}); its episode will run again", file=log)
+        write_json_atomic(Path(out) / "suite.json", suite_to_json(suite))
+        rows = {k: v for k, v in found.rows.items() if k in wanted}
+        run = BenchRun(rows=[], resumed=len(rows), rejected=len(found.rejected),
+                       foreign=len(set(found.rows) - wanted))
+        if run.resumed:
+            print(f"resuming: {run.resumed} of {len(jobs)} episodes already in {results.path}", file=log)
+        todo = [job for job in jobs if job["key"] not in rows]
+        bar = tqdm(total=len(jobs), initial=run.resumed, unit="episode", desc=suite.name, file=log,
+                   disable=not progress)
+        try:
+            for key, row, error in run_jobs(todo, suite.workers, suite.executor, suite.ray_address):
+                if row is None:
+                    run.failures.append((key, error))
+                    print(f"episode {key} failed: {error.strip().splitlines()[-1]}", file=log)
+                else:
+                    results.append(row)
+                    rows[key] = row
+                    run.ran += 1
+                bar.update()
+        finally:
+            bar.close()
+    run.rows = [rows[job["key"]] for job in jobs if job["key"] in rows]
+    return run
+
+
+def comparable(row: dict) -> dict:
+    """A row without the fields that measure the machine (for comparing runs of the same job)."""
+    return {k: v for k, v in row.items() if k not in TIMING_KEYS}
+
+
+def worst_per_planner(rows: list[dict]) -> dict[str, dict]:
+    """Each planner's worst episode: lowest score, then at-fault collisions first, then least progress."""
+    worst: dict[str, dict] = {}
+    for row in rescore_against_oracle(rows):
+        rank = (row["score"], not row["at_fault_collision"], row["progress_ratio"], row["key"])
+        best = worst.get(row["planner"])
+        if best is None or rank < (best["score"], not best["at_fault_collision"], best["progress_ratio"], best["key"]):
+            worst[row["planner"]] = row
+    return worst
+
+
+def record_worst(suite: Suite, rows: list[dict], out: Path, log=sys.stderr) -> dict[str, dict]:
+    """Re-run each planner's worst episode with a Rerun recording; returns and saves the index.
+
+    A recording already made for the same episode is kept. ``reproduced``
+    says whether the re-run gave the same metrics (timing aside).
+    """
+    folder = Path(out) / RECORDINGS_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    index_path = folder / RECORDINGS_INDEX
+    index = json.loads(index_path.read_text()) if index_path.is_file() else {}
+    jobs = {job["key"]: job for job in suite.jobs()}
+    raw = {r["key"]: r for r in rows}
+    for planner, row in worst_per_planner(rows).items():
+        name = row["key"].replace("/", "_").replace("@", "_") + ".rrd"
+        entry = index.get(planner)
+        if entry and entry["key"] == row["key"] and (folder / entry["file"]).is_file():
+            continue
+        print(f"recording the worst {planner} episode ({row['key']}, score {row['score']:.3f})", file=log)
+        try:
+            again = run_job(jobs[row["key"]], recording=folder / name)
+        except Exception as err:  # the report says there is no recording and why
+            index[planner] = {"key": row["key"], "file": None, "error": f"{type(err).__name__}: {err}"}
+            continue
+        index[planner] = {"key": row["key"], "file": name, "score": row["score"],
+                          "reproduced": comparable(raw[row["key"]]) == comparable(again)}
+    write_json_atomic(index_path, index)
+    return index

@@ -1,0 +1,133 @@
+"""The benchmark report: DIR/report.md and a self-contained DIR/report.html (inline SVG, no external assets)."""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+from citsim.bench import plots
+from citsim.bench.tables import HEADLINE, METRICS, format_estimate, group_table, rescore_against_oracle
+from citsim.metrics import TTC_HORIZON_S
+
+KINDS = {name: kind for name, _, kind in METRICS}
+LABELS = {name: label for name, label, _ in METRICS}
+METRICS_DOC = "docs/metrics.md"
+
+
+def _sections(table: list[dict]) -> dict[tuple[str, str], list[dict]]:
+    out: dict[tuple[str, str], list[dict]] = {}
+    for entry in table:
+        out.setdefault((entry["scenario"], entry["traffic"]), []).append(entry)
+    return out
+
+
+def _rows_of(section: list[dict], names) -> tuple[list[str], list[list[str]]]:
+    header = ["planner", "episodes", *[LABELS[n] for n in names]]
+    body = [[e["planner"], str(e["episodes"]), *[format_estimate(e["metrics"][n], KINDS[n]) for n in names]]
+            for e in section]
+    return header, body
+
+
+def _markdown_table(header: list[str], body: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return "\n".join(lines)
+
+
+def _html_table(header: list[str], body: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    rows = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in body)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>"
+
+
+def _recording_lines(recordings: dict) -> list[tuple[str, str, str | None, str]]:
+    """(planner, episode key, file or None, note) per recorded worst episode."""
+    out = []
+    for planner, entry in recordings.items():
+        if entry.get("file"):
+            note = f"score {entry['score']:.3f}" + ("" if entry.get("reproduced") else
+                                                     "; the re-run did not reproduce the stored metrics")
+            out.append((planner, entry["key"], f"recordings/{entry['file']}", note))
+        else:
+            out.append((planner, entry["key"], None, f"no recording: {entry.get('error', 'not made')}"))
+    return out
+
+
+def figures(rows: list[dict], table: list[dict], planners: list[str]) -> dict[str, str]:
+    """Title -> inline SVG."""
+    scored = rescore_against_oracle(rows)
+    scores: dict[str, dict[str, list[float]]] = {}
+    risk: dict[str, dict[str, list[tuple[float, float]]]] = {}
+    latency: dict[str, list[float]] = {}
+    for r in scored:
+        group = f"{r['scenario']}/{r['traffic']}"
+        scores.setdefault(group, {}).setdefault(r["planner"], []).append(r["score"])
+        ttc = TTC_HORIZON_S if r["min_ttc_s"] is None else min(r["min_ttc_s"], TTC_HORIZON_S)
+        risk.setdefault(group, {}).setdefault(r["planner"], []).append((r["mean_speed_mps"], ttc))
+        if r.get("latency_p95_ms") is not None:
+            latency.setdefault(r["planner"], []).append(r["latency_p95_ms"])
+    out = {
+        "Episode scores": plots.score_distributions(scores, planners),
+        "Success and at-fault collision rates (95 % Wilson intervals)": plots.rates(
+            table, planners, [("success", "success"), ("at_fault_collision", "at-fault collision")]),
+        "Speed against risk (each dot an episode; dashed: the 0.95 s TTC bound)": plots.speed_vs_risk(risk, planners),
+    }
+    if latency:
+        out["Planning latency (planners without a planning cycle, like idm, have none)"] = plots.latency(latency, planners)
+    return out
+
+
+CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px;color:#222}
+table{border-collapse:collapse;margin:0.5em 0 1.5em;font-size:13px}
+th,td{border:1px solid #ccc;padding:3px 7px;text-align:right}th{background:#f2f2f2}
+td:first-child,th:first-child{text-align:left}figure{margin:1em 0}figcaption{font-weight:bold;margin-bottom:.3em}
+code{background:#f4f4f4;padding:1px 4px}"""
+
+
+def write_report(out: Path, suite: dict, rows: list[dict], recordings: dict, command: str) -> list[dict]:
+    """Write report.md and report.html into ``out``; returns the group table (JSON-ready)."""
+    out = Path(out)
+    table = group_table(rows)
+    planners = list(dict.fromkeys(r["planner"] for r in rows))
+    sections = _sections(table)
+    intro = (f"Suite **{suite['name']}**: {len(rows)} episodes; scenarios {', '.join(suite['scenarios'])}; "
+             f"planners {', '.join(suite['planners'])}; seeds {suite['seed']}..{suite['seed'] + suite['episodes'] - 1}; "
+             f"traffic {', '.join(suite['traffic'])}. Each cell: mean [95 % confidence interval] "
+             f"(Wilson for rates, Student t for means). Metric definitions: {METRICS_DOC}. "
+             f"Progress is relative to the oracle on the same seed where the oracle ran, else to driving at the "
+             f"desired speed.")
+    md = [f"# citsim benchmark: {suite['name']}", "", intro, "", f"Command: `{command}`", ""]
+    body = [f"<h1>citsim benchmark: {html.escape(suite['name'])}</h1>",
+            f"<p>{html.escape(intro).replace('**', '')}</p>", f"<p>Command: <code>{html.escape(command)}</code></p>"]
+    for (scenario, traffic), section in sections.items():
+        title = f"{scenario}, {traffic} traffic"
+        header, lines = _rows_of(section, HEADLINE)
+        md += [f"## {title}", "", _markdown_table(header, lines), ""]
+        body += [f"<h2>{html.escape(title)}</h2>", _html_table(header, lines)]
+    for caption, svg in figures(rows, table, planners).items():
+        body.append(f"<figure><figcaption>{html.escape(caption)}</figcaption>{svg}</figure>")
+    md += ["## All metrics", ""]
+    body.append("<h2>All metrics</h2>")
+    names = [n for n, _, _ in METRICS]
+    for (scenario, traffic), section in sections.items():
+        header, lines = _rows_of(section, names)
+        md += [f"### {scenario}, {traffic} traffic", "", _markdown_table(header, lines), ""]
+        body += [f"<h3>{html.escape(scenario)}, {html.escape(traffic)} traffic</h3>", _html_table(header, lines)]
+    md += ["## Worst episode of each planner (Rerun recordings: open with `rerun FILE`)", ""]
+    body.append("<h2>Worst episode of each planner</h2><ul>")
+    for planner, key, file, note in _recording_lines(recordings):
+        md.append(f"- {planner}: `{key}` – " + (f"[{file}]({file}), {note}" if file else note))
+        link = f'<a href="{html.escape(file)}">{html.escape(file)}</a>, ' if file else ""
+        body.append(f"<li>{html.escape(planner)}: <code>{html.escape(key)}</code> – {link}{html.escape(note)}</li>")
+    body.append("</ul><p>Open a recording with <code>rerun FILE</code>.</p>")
+    (out / "report.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+    page = (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>citsim benchmark: "
+            f"{html.escape(suite['name'])}</title><style>{CSS}</style></head><body>{''.join(body)}</body></html>\n")
+    (out / "report.html").write_text(page, encoding="utf-8")
+    return [{**{k: v for k, v in e.items() if k != "metrics"},
+             "metrics": {n: est.to_json() for n, est in e["metrics"].items()}} for e in table]
+
+
+def table_json(table: list[dict]) -> str:
+    return json.dumps(table, indent=2, sort_keys=True)

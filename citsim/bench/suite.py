@@ -1,0 +1,153 @@
+"""A benchmark suite: which scenarios, planners, seeds and traffic modes, from flags or a TOML file."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from envs.replay import TRAFFIC_KINDS
+from envs.scenarios import Scenario, load_scenario
+from planners.registry import PLANNER_NAMES
+
+EXECUTORS = ("local", "ray")
+TRAFFIC_CHOICES = (*TRAFFIC_KINDS, "both")
+# Keys a suite file may set (all optional except scenarios and planners).
+SUITE_KEYS = ("name", "description", "scenarios", "planners", "episodes", "seed", "traffic", "workers", "executor",
+              "ray_address", "record_worst")
+
+
+class SuiteError(ValueError):
+    """A bad suite file or benchmark option."""
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    scenarios: tuple[str, ...]  # built-in names or scenario TOML files
+    planners: tuple[str, ...]
+    episodes: int = 10
+    seed: int = 0
+    traffic: tuple[str, ...] = ("reactive",)
+    workers: int = 2
+    executor: str = "local"
+    ray_address: str | None = None
+    record_worst: bool = True
+    description: str = ""
+
+    def validate(self, source: str) -> None:
+        def bad(key: str, why: str) -> SuiteError:
+            return SuiteError(f"{source}: {key} {why}")
+
+        if not self.scenarios:
+            raise bad("scenarios", "must name at least one scenario")
+        if not self.planners:
+            raise bad("planners", f"must name at least one planner; valid: {', '.join(PLANNER_NAMES)}")
+        unknown = [p for p in self.planners if p not in PLANNER_NAMES]
+        if unknown:
+            raise bad("planners", f"has unknown planner(s) {unknown}; valid: {', '.join(PLANNER_NAMES)}")
+        unknown = [t for t in self.traffic if t not in TRAFFIC_KINDS]
+        if unknown or not self.traffic:
+            raise bad("traffic", f"must be one of {', '.join(TRAFFIC_CHOICES)}, got {list(self.traffic)}")
+        for key in ("episodes", "workers"):
+            value = getattr(self, key)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise bad(key, f"must be a positive integer, got {value!r}")
+        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0):
+            raise bad("seed", f"must be a non-negative integer, got {self.seed!r}")
+        if self.executor not in EXECUTORS:
+            raise bad("executor", f"must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
+        for scenario in self.scenarios:
+            try:
+                load_scenario(scenario)
+            except ValueError as err:
+                raise SuiteError(f"{source}: scenarios: {err}") from None
+
+    @property
+    def seeds(self) -> range:
+        return range(self.seed, self.seed + self.episodes)
+
+    def jobs(self) -> list[dict]:
+        """One job per scenario x traffic x seed x planner: every planner meets the same seeds."""
+        jobs = []
+        for spec in self.scenarios:
+            scenario = load_scenario(spec)
+            table = dataclasses.asdict(scenario)
+            digest = scenario_digest(scenario)
+            for traffic in self.traffic:
+                for seed in self.seeds:
+                    for planner in self.planners:
+                        jobs.append({"key": job_key(scenario.name, digest, planner, traffic, seed),
+                                     "scenario": table, "scenario_digest": digest, "planner": planner,
+                                     "traffic": traffic, "seed": seed})
+        return jobs
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """A short hash of every field, so results of an edited scenario file are not mistaken for the old ones."""
+    return hashlib.sha256(json.dumps(dataclasses.asdict(scenario), sort_keys=True).encode()).hexdigest()[:10]
+
+
+def job_key(scenario: str, digest: str, planner: str, traffic: str, seed: int) -> str:
+    return f"{scenario}@{digest}/{traffic}/{planner}/{seed}"
+
+
+def parse_traffic(value: str | list, source: str) -> tuple[str, ...]:
+    """"reactive", "replay", "both", a comma list, or a TOML list of those."""
+    items = value.split(",") if isinstance(value, str) else value
+    if not isinstance(items, list) or not all(isinstance(i, str) for i in items):
+        raise SuiteError(f"{source}: traffic must be one of {', '.join(TRAFFIC_CHOICES)} or a list of them")
+    out: list[str] = []
+    for item in (i.strip() for i in items):
+        for kind in (TRAFFIC_KINDS if item == "both" else (item,)):
+            if kind not in TRAFFIC_KINDS:
+                raise SuiteError(f"{source}: unknown traffic {kind!r}; valid: {', '.join(TRAFFIC_CHOICES)}")
+            if kind not in out:
+                out.append(kind)
+    return tuple(out)
+
+
+def parse_names(value: str | list, key: str, source: str) -> tuple[str, ...]:
+    items = value.split(",") if isinstance(value, str) else value
+    if not isinstance(items, list) or not all(isinstance(i, str) and i.strip() for i in items):
+        raise SuiteError(f"{source}: {key} must be a comma-separated string or a list of names, got {value!r}")
+    return tuple(i.strip() for i in items)
+
+
+def load_suite(path: Path) -> Suite:
+    """A suite from a TOML file; scenario files in it are relative to the suite file's folder."""
+    path = Path(path)
+    if not path.is_file():
+        raise SuiteError(f"{path}: suite file not found")
+    try:
+        table = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise SuiteError(f"{path}: not valid TOML ({err})") from None
+    unknown = sorted(set(table) - set(SUITE_KEYS))
+    if unknown:
+        raise SuiteError(f"{path}: unknown key(s) {unknown}; valid keys: {', '.join(SUITE_KEYS)}")
+    for key in ("scenarios", "planners"):
+        if key not in table:
+            raise SuiteError(f"{path}: missing key {key!r}")
+    values = dict(table)
+    values.setdefault("name", path.stem)
+    values["scenarios"] = tuple(_relative_to(s, path.parent) for s in parse_names(table["scenarios"], "scenarios", str(path)))
+    values["planners"] = parse_names(table["planners"], "planners", str(path))
+    if "traffic" in table:
+        values["traffic"] = parse_traffic(table["traffic"], str(path))
+    suite = Suite(**values)
+    suite.validate(str(path))
+    return suite
+
+
+def _relative_to(spec: str, folder: Path) -> str:
+    """A scenario file named relative to the suite's folder, when it is there; built-in names unchanged."""
+    candidate = folder / spec
+    return str(candidate) if spec.endswith(".toml") and candidate.is_file() else spec
+
+
+def suite_to_json(suite: Suite) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(suite).items()}

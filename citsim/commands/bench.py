@@ -1,0 +1,87 @@
+"""Benchmark planners in closed loop: many seeded episodes, nuPlan-style metrics, a Markdown and HTML report.
+
+Every planner meets the same seeds. Results go one JSON line per episode
+to DIR/results.jsonl; running the same command again resumes (finished
+episodes are skipped, torn or corrupt lines are set aside and re-run).
+Options given on the command line override those of --suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shlex
+import sys
+from pathlib import Path
+
+OPTIONS = ("scenarios", "planners", "episodes", "seed", "traffic", "workers", "executor", "ray_address")
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--suite", type=Path, help="a suite TOML file (experiments/suites/quick.toml, full.toml)")
+    parser.add_argument("--scenarios", help="comma list of built-in names or scenario TOML files "
+                                            "(default: merge,highway,exit)")
+    parser.add_argument("--planners", help="comma list of cit,pip,cslstm,cv,idm,oracle (default: cv,idm)")
+    parser.add_argument("--episodes", type=int, help="episodes per scenario and traffic mode (default: 10)")
+    parser.add_argument("--seed", type=int, help="first seed; seeds seed..seed+episodes-1 (default: 0)")
+    parser.add_argument("--traffic", help="reactive, replay or both (default: reactive)")
+    parser.add_argument("--out", type=Path, help="results folder (default: runs/bench/SUITE_NAME)")
+    parser.add_argument("--workers", type=int, help="parallel episodes (default: 2)")
+    parser.add_argument("--executor", choices=("local", "ray"), help="local process pool (default) or Ray")
+    parser.add_argument("--ray-address", help="Ray cluster address (e.g. ray://head:10001); implies --executor ray")
+    parser.add_argument("--no-recordings", action="store_true",
+                        help="do not re-run the worst episodes with Rerun recordings")
+    parser.add_argument("--json", action="store_true", help="print the per-group table as JSON on stdout")
+
+
+def build_suite(args: argparse.Namespace):
+    from citsim.bench.suite import Suite, load_suite, parse_names, parse_traffic
+
+    suite = load_suite(args.suite) if args.suite else Suite(name="bench", scenarios=("merge", "highway", "exit"),
+                                                            planners=("cv", "idm"))
+    changes = {}
+    for key in OPTIONS:
+        value = getattr(args, key)
+        if value is None:
+            continue
+        if key in ("scenarios", "planners"):
+            value = parse_names(value, f"--{key}", "command line")
+        elif key == "traffic":
+            value = parse_traffic(value, "command line")
+        changes[key] = value
+    if args.ray_address:
+        changes["executor"] = "ray"
+    if args.no_recordings:
+        changes["record_worst"] = False
+    suite = dataclasses.replace(suite, **changes)
+    suite.validate("command line" if not args.suite else str(args.suite))
+    return suite
+
+
+def main(args: argparse.Namespace) -> int:
+    from citsim.bench.benchmark import record_worst, run_suite
+    from citsim.bench.report import write_report
+    from citsim.bench.suite import suite_to_json
+
+    suite = build_suite(args)
+    out = args.out or Path("runs") / "bench" / suite.name
+    log = sys.stderr if args.json else sys.stdout
+    print(f"{suite.name}: {len(suite.jobs())} episodes ({len(suite.scenarios)} scenarios x {len(suite.traffic)} "
+          f"traffic x {suite.episodes} seeds x {len(suite.planners)} planners), {suite.executor} executor, "
+          f"{suite.workers} workers -> {out}", file=log)
+    run = run_suite(suite, out, log=sys.stderr)
+    recordings = record_worst(suite, run.rows, out, log=sys.stderr) if suite.record_worst and run.rows else {}
+    command = shlex.join(["citsim", "bench", *sys.argv[2:]]) if len(sys.argv) > 1 else "citsim bench"
+    table = write_report(out, suite_to_json(suite), run.rows, recordings, command) if run.rows else []
+    for entry in table:
+        m = entry["metrics"]
+        print(f"{entry['scenario']:>10s}/{entry['traffic']:<8s} {entry['planner']:>7s}  n={entry['episodes']:<3d} "
+              f"score {m['score']['mean']:.3f}  success {m['success']['mean']:.0%}  "
+              f"at-fault {m['at_fault_collision']['mean']:.0%}  progress {m['progress_ratio']['mean']:.3f}", file=log)
+    print(f"{run.ran} episodes run, {run.resumed} resumed, {len(run.failures)} failed; "
+          f"report: {out / 'report.md'}, {out / 'report.html'}", file=log)
+    if args.json:
+        print(json.dumps({"suite": suite_to_json(suite), "groups": table, "failed": [k for k, _ in run.failures]},
+                         indent=2, sort_keys=True))
+    return 1 if run.failures else 0
