@@ -113,7 +113,7 @@ def scene_tracks(hz: float = 10):
 
 
 def collect(tracks, max_agents=8, stride=1) -> dict:
-    batches = [b for _, bs in iter_samples(tracks, max_agents, recording=0, stride=stride) for b in bs]
+    batches = [b for b in iter_samples(tracks, max_agents, recording=0, stride=stride) if b is not None]
     return {k: np.concatenate([b[k] for b in batches]) for k in batches[0]}
 
 

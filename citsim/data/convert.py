@@ -121,20 +121,22 @@ def convert(fmt: str, inputs: Sequence[Path], out: Path, split: Sequence[float] 
                 ids, split_index = (None, None) if split is None else split_vehicles(tracks.vehicle, split, seed, index)
                 bar = tqdm(total=len(frame_range(tracks)), desc=f"[{i + 1}/{len(files)}] {Path(tracks.name).name}",
                            unit="frame", file=sys.stderr, disable=not progress, leave=False)
-                for frames, batches in iter_samples(tracks, max_agents, index, stride):
-                    for batch in batches:
-                        n = len(batch["origin"])
-                        batch["group"] = np.arange(groups, groups + n)
-                        groups += n
-                        part = np.zeros(n, int) if split is None else split_index[np.searchsorted(ids, batch["agent_id"][:, 0])]
-                        for k, (name, writer) in enumerate(zip(paths, writers)):
-                            sel = part == k
-                            if sel.any():
-                                writer.append({key: value[sel] for key, value in batch.items()})
-                                counts[name]["samples"] += int(sel.sum())
-                                counts[name]["targets"] += int(batch["is_target"][sel].sum())
-                    bar.update(frames)
+                for batch in iter_samples(tracks, max_agents, index, stride):
+                    bar.update(1)
+                    if batch is None:
+                        continue
+                    n = len(batch["origin"])
+                    batch["group"] = np.arange(groups, groups + n)
+                    groups += n
+                    part = np.zeros(n, int) if split is None else split_index[np.searchsorted(ids, batch["agent_id"][:, 0])]
+                    for k, (name, writer) in enumerate(zip(paths, writers)):
+                        sel = part == k
+                        if sel.any():
+                            writer.append({key: value[sel] for key, value in batch.items()})
+                            counts[name]["samples"] += int(sel.sum())
+                            counts[name]["targets"] += int(batch["is_target"][sel].sum())
                 bar.close()
+                del tracks  # free this recording before the next one is read
         empty = [name for name, c in counts.items() if c["samples"] == 0]
         if empty:
             raise ConvertError(f"{', '.join(str(f) for f in files)}: no samples for the {' and '.join(empty)} "

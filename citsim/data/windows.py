@@ -149,8 +149,8 @@ def frame_range(tracks: Tracks) -> range:
 
 
 def iter_samples(tracks: Tracks, max_agents: int, recording: int, stride: int = 1
-                 ) -> Iterator[tuple[int, list[dict[str, np.ndarray]]]]:
-    """Yield (frames covered, sample batches) block by block over the recording.
+                 ) -> Iterator[dict[str, np.ndarray] | None]:
+    """Yield each frame's sample batch (None where it has no sample), one frame at a time.
 
     Only frames divisible by ``stride`` are sampled. ``group`` is left -1
     for the caller to number.
@@ -161,10 +161,5 @@ def iter_samples(tracks: Tracks, max_agents: int, recording: int, stride: int = 
     for start in range(frames.start, frames.stop, BLOCK_FRAMES):
         stop = min(start + BLOCK_FRAMES, frames.stop)
         block = _block(tracks, by_frame, sorted_frames, start - BEFORE, stop + AFTER)
-        batches = []
         for f in range(start, stop):
-            if f % stride == 0:
-                batch = _samples_at(block, f - block.first_frame, max_agents, recording)
-                if batch is not None:
-                    batches.append(batch)
-        yield stop - start, batches
+            yield _samples_at(block, f - block.first_frame, max_agents, recording) if f % stride == 0 else None
