@@ -191,7 +191,8 @@ def test_recordings_are_read_and_written_one_after_the_other(tmp_path, monkeypat
         write_recording(tmp_path / "data", number=n)
     log = []
     real_read, real_append = highd_module.read_columns, DatasetWriter.append
-    monkeypatch.setattr(highd_module, "read_columns", lambda path, *a, **k: log.append(path.name[:2]) or real_read(path, *a, **k))
+    monkeypatch.setattr(highd_module, "read_columns",
+                        lambda path, *a, **k: log.append(path.name[:2]) or real_read(path, *a, **k))
     monkeypatch.setattr(DatasetWriter, "append", lambda self, batch: log.append("w") or real_append(self, batch))
     convert("highd", [tmp_path / "data"], tmp_path / "out", split=None, progress=False)
     reads = [i for i, e in enumerate(log) if e != "w"]

@@ -165,7 +165,8 @@ def test_fuzz_malformed_rows_are_refused_with_row_named(tmp_path, row, column, k
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(values=st.lists(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=18, max_size=18), min_size=1, max_size=5))
+@given(values=st.lists(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=18, max_size=18),
+                       min_size=1, max_size=5))
 def test_fuzz_well_formed_rows_parse_exactly(tmp_path, values):
     path = write(tmp_path / "ok.txt", ["  ".join(repr(v) for v in row) for row in values])
     cols, rows = read_columns(path, COLUMNS, USED)

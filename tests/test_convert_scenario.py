@@ -10,13 +10,14 @@ entrant in lane 0. The format tests write this scene as NGSIM, highD and
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from citsim.data.convert import convert, output_paths, parse_split, split_vehicles
+from citsim.data.convert import output_paths, parse_split, split_vehicles
 from citsim.data.tracks import ConvertError, tracks_from_native
 from citsim.data.windows import iter_samples
-from envs.dataset import DatasetReader
 from envs.labels import BRAKE, KEEP, LEFT, NORMAL
 
 LANE_W = 12 * 0.3048  # NGSIM's 12 ft lanes
@@ -67,7 +68,8 @@ def sample_of(data: dict, ego: int, frame: int) -> int:
     return int(hits[0])
 
 
-def check_scene_sample(data: dict, first_frame: int, ids: dict[int, int] | None = None, velocity_tol: float = 0.3) -> None:
+def check_scene_sample(data: dict, first_frame: int, ids: dict[int, int] | None = None,
+                       velocity_tol: float = 0.3) -> None:
     """The sample of the ego at SAMPLE_T: slots, targets, metres, 5 Hz spacing, labels."""
     ids = ids or {v: v for v in VEHICLES}
     frame = first_frame + int(SAMPLE_T * 5)
@@ -142,3 +144,25 @@ def test_agent_slots_are_capped_nearest_targets_first():
 def test_stride_keeps_only_frames_divisible_by_it():
     data = collect(scene_tracks(), stride=5)
     assert set(data["frame"].tolist()) == {15, 20, 25, 30}
+
+
+def test_split_follows_vehicle_ids_as_pip_does_unless_seeded():
+    ids = np.arange(101, 111).repeat(3)  # 10 vehicles, rows in any order
+    order, split = split_vehicles(ids, (0.7, 0.1, 0.2), seed=None, recording=0)
+    np.testing.assert_array_equal(order, np.arange(101, 111))
+    np.testing.assert_array_equal(split, [0] * 7 + [1] + [2] * 2)
+    _, seeded = split_vehicles(ids, (0.7, 0.1, 0.2), seed=3, recording=0)
+    _, again = split_vehicles(ids, (0.7, 0.1, 0.2), seed=3, recording=0)
+    np.testing.assert_array_equal(seeded, again)
+    assert sorted(seeded.tolist()) == sorted(split.tolist()) and not np.array_equal(seeded, split)
+
+
+def test_split_argument_and_output_names():
+    assert parse_split("0.7,0.1,0.2") == (0.7, 0.1, 0.2) and parse_split("none") is None
+    for bad in ("0.7,0.3", "0.5,0.5,0.5", "a,b,c", "-0.1,0.6,0.5"):
+        with pytest.raises(ConvertError, match="three non-negative fractions"):
+            parse_split(bad)
+    for out in ("data/ngsim", "data/ngsim.citsim"):
+        paths = output_paths(Path(out), (0.7, 0.1, 0.2))
+        assert [str(p) for p in paths.values()] == [f"data/ngsim_{n}.citsim" for n in ("train", "val", "test")]
+        assert str(output_paths(Path(out), None)["all"]) == "data/ngsim.citsim"

@@ -128,7 +128,8 @@ def convert(fmt: str, inputs: Sequence[Path], out: Path, split: Sequence[float] 
                     n = len(batch["origin"])
                     batch["group"] = np.arange(groups, groups + n)
                     groups += n
-                    part = np.zeros(n, int) if split is None else split_index[np.searchsorted(ids, batch["agent_id"][:, 0])]
+                    ego = batch["agent_id"][:, 0]
+                    part = np.zeros(n, int) if split is None else split_index[np.searchsorted(ids, ego)]
                     for k, (name, writer) in enumerate(zip(paths, writers)):
                         sel = part == k
                         if sel.any():

@@ -100,7 +100,8 @@ def read_directions(path: Path) -> dict[int, int]:
     for row, record in enumerate(_read_dicts(path), start=2):
         vid, direction = _number(path, row, record, "id"), _number(path, row, record, "drivingDirection")
         if direction not in (UPPER, LOWER):
-            raise ConvertError(f"{path}: row {row}: field drivingDirection must be 1 or 2, got {record['drivingDirection']!r}")
+            raise ConvertError(f"{path}: row {row}: field drivingDirection must be 1 or 2, "
+                               f"got {record['drivingDirection']!r}")
         directions[int(vid)] = int(direction)
     return directions
 

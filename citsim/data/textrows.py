@@ -86,7 +86,8 @@ def read_columns(path: Path, names: Sequence[str], wanted: Sequence[str], delimi
     return {w: values[:, i] for i, w in enumerate(wanted)}, rows
 
 
-def integer_column(path: Path, rows: np.ndarray, name: str, values: np.ndarray, minimum: int | None = None) -> np.ndarray:
+def integer_column(path: Path, rows: np.ndarray, name: str, values: np.ndarray,
+                   minimum: int | None = None) -> np.ndarray:
     """``values`` as int64, refusing fractional values or values below ``minimum`` with the row named."""
     bad = values != np.round(values)
     if minimum is not None:

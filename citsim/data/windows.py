@@ -19,7 +19,7 @@ import numpy as np
 
 from citsim.data.tracks import Tracks
 from envs.collect import CollectConfig
-from envs.labels import KEEP, LANE_CHANGE_WINDOW_S, maneuver_labels
+from envs.labels import KEEP, LANE_CHANGE_WINDOW_S, NORMAL, maneuver_labels
 from envs.scene import FRAME_HZ, FUTURE_FRAMES, HISTORY_FRAMES, NO_LANE
 
 AREA = CollectConfig()  # the ego area of the simulated samples, shared
@@ -75,17 +75,16 @@ def _labels(b: _Block, t: int) -> tuple[np.ndarray, np.ndarray]:
     return lateral, longitudinal
 
 
-def _samples_at(b: _Block, t: int, max_agents: int, recording: int) -> dict[str, np.ndarray] | None:
-    """The samples of local frame ``t`` of a block: one per ego with at least one target."""
+def _slots(b: _Block, t: int, max_agents: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Block rows (n, A) of the agents of every ego at local frame ``t`` with a target, their mask and is_target."""
     full = b.valid[:, t - HISTORY_FRAMES + 1:t + FUTURE_FRAMES + 1].all(1)
     ego = np.flatnonzero(full & b.ego_allowed[:, t])
-    if ego.size == 0:
-        return None
     x, y, lane = b.x[:, t], b.y[:, t], b.lane[:, t].astype(np.int64)
     dx = x[None, :] - x[ego, None]
     not_self = np.ones(dx.shape, bool)
     not_self[np.arange(len(ego)), ego] = False
-    near_lane = (lane[None, :] >= 0) & (lane[ego, None] >= 0) & (np.abs(lane[None, :] - lane[ego, None]) <= AREA.area_lanes)
+    lane_gap = np.abs(lane[None, :] - lane[ego, None])
+    near_lane = (lane[None, :] >= 0) & (lane[ego, None] >= 0) & (lane_gap <= AREA.area_lanes)
     in_area = (dx <= AREA.area_ahead_m) & (dx >= -AREA.area_behind_m)
     target = not_self & full[None, :] & near_lane & in_area
     keep = target.any(1)
@@ -95,19 +94,28 @@ def _samples_at(b: _Block, t: int, max_agents: int, recording: int) -> dict[str,
     n, others = len(ego), max_agents - 1
     context = not_self & b.valid[None, :, t] & (np.abs(dx) <= CONTEXT_RANGE_M)
     dist = np.hypot(dx, y[None, :] - y[ego, None])
-    key = np.where(target, dist, np.where(context, 2 * CONTEXT_RANGE_M + dist, np.inf))
+    key = np.where(target, dist, np.where(context, 2 * CONTEXT_RANGE_M + dist, np.inf))  # targets first
     if key.shape[1] < others:
         key = np.pad(key, ((0, 0), (0, others - key.shape[1])), constant_values=np.inf)
     order = np.argsort(key, axis=1, kind="stable")[:, :others]
     taken = np.isfinite(np.take_along_axis(key, order, 1))
     order = np.where(taken, order, 0)
-    slots = np.concatenate([ego[:, None], order], 1)  # (n, A)
+    slots = np.concatenate([ego[:, None], order], 1)
     mask = np.concatenate([np.ones((n, 1), bool), taken], 1)
     is_target = np.concatenate([np.zeros((n, 1), bool), np.take_along_axis(target, order, 1) & taken], 1)
+    return slots, mask, is_target
 
+
+def _samples_at(b: _Block, t: int, max_agents: int, recording: int) -> dict[str, np.ndarray] | None:
+    """The samples of local frame ``t`` of a block: one per ego with at least one target."""
+    chosen = _slots(b, t, max_agents)
+    if chosen is None:
+        return None
+    slots, mask, is_target = chosen
+    n = len(slots)
     hist = np.arange(t - HISTORY_FRAMES + 1, t + 1)
     fut = np.arange(t + 1, t + FUTURE_FRAMES + 1)
-    origin = np.stack([x[ego], y[ego]], 1)
+    origin = np.stack([b.x[slots[:, 0], t], b.y[slots[:, 0], t]], 1)
     s = slots[:, :, None]
 
     def gather(a, frames):
@@ -134,7 +142,7 @@ def _samples_at(b: _Block, t: int, max_agents: int, recording: int) -> dict[str,
         "future": future,
         "future_mask": f_mask,
         "lateral_maneuver": np.where(mask, lateral[slots], KEEP),
-        "longitudinal_maneuver": np.where(mask, longitudinal[slots], 0),
+        "longitudinal_maneuver": np.where(mask, longitudinal[slots], NORMAL),
         "episode_seed": np.full(n, recording, np.int64),
         "frame": np.full(n, b.first_frame + t, np.int64),
         "branch": np.full(n, -1, np.int16),
