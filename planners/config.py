@@ -21,7 +21,7 @@ class PlannerConfigError(ValueError):
 @dataclass(frozen=True)
 class ProposalConfig:
     num_candidates: int = 12  # the first K entries of planners.proposal.CATALOGUE
-    lane_change_s: float = 4.0  # duration of a lane change
+    lane_change_s: float = 3.5  # duration of a lane change
     recentre_s: float = 2.5  # time to come back to the lane centre when keeping a lane
     cruise_accel: float = 1.5  # m/s^2 towards a higher target speed
     cruise_decel: float = 2.0  # m/s^2 towards a lower target speed
@@ -34,7 +34,7 @@ class ProposalConfig:
     idm_time_headway_s: float = 1.5  # the IDM-driven profiles follow the target lane's leader
     idm_min_gap_m: float = 4.0
     idm_comfort_decel: float = 2.0
-    idm_max_decel: float = 3.5  # harder braking is left to the brake candidates
+    idm_max_decel: float = 4.0  # harder braking is left to the brake candidates
 
 
 @dataclass(frozen=True)

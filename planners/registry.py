@@ -17,6 +17,7 @@ from planners.reference import IDM_EGO_KIND, OracleResponses
 
 PLANNER_NAMES = ("cit", "pip", "cslstm", "cv", "idm", "oracle")
 LEARNED = ("cit", "pip", "cslstm")
+WITHOUT_WEIGHTS = ", ".join(n for n in PLANNER_NAMES if n not in LEARNED)
 
 
 class PlannerError(ValueError):
@@ -30,12 +31,12 @@ def learned_predictor(name: str) -> Predictor:
         from citsim.predictors import load_predictor
     except ImportError:
         raise PlannerError(f"planner {name!r} needs the trained {name} predictor, but citsim.predictors offers no "
-                           f"loader for shipped weights yet; available now: {', '.join(available_planners())}") from None
+                           f"loader for shipped weights yet; available now: {WITHOUT_WEIGHTS}") from None
     try:
         return load_predictor(name)
     except (FileNotFoundError, KeyError, ValueError) as err:
         raise PlannerError(f"planner {name!r}: its predictor's weights could not be loaded ({err}); "
-                           f"available now: {', '.join(available_planners())}") from None
+                           f"available now: {WITHOUT_WEIGHTS}") from None
 
 
 def is_available(name: str) -> bool:

@@ -17,8 +17,8 @@ Terms (per candidate):
 - ttc: squared intrusion into a time-to-collision buffer (closing speed x
   horizon minus bumper gap) against every mode's mean, for vehicles on the
   ego's path ahead (and, discounted, behind);
-- progress, speed: distance covered and shortfall below the desired speed
-  (excess over the limit);
+- progress, speed: distance covered (up to the desired speed's), shortfall
+  below the desired speed, excess over the limit;
 - comfort: accelerations and jerks, heavily above nuPlan's comfort bounds;
 - lane, road, route: distance from the target lane's centre, frames off the
   drivable road, lanes between the final lane and the goal lanes.
@@ -161,7 +161,7 @@ class CostModel:
         min_ttc = ca.vertcat(*[ca.mmin(row_min[i * n * m:(i + 1) * n * m]) for i in range(k)])
 
         desired, limit = SPEED[0], SPEED[1]
-        progress = -X[:, -1] / (desired * HORIZON_S)
+        progress = -ca.fmin(X[:, -1], desired * HORIZON_S) / (desired * HORIZON_S)  # no reward beyond desired
         shortfall = ca.sum2((_relu(desired - speed) / desired) ** 2) / f
         excess = ca.sum2((_relu(speed - limit) / limit) ** 2) / f
         b = COMFORT_BOUNDS
@@ -169,7 +169,7 @@ class CostModel:
             + 0.25 * (jy / b["max_jerk"]) ** 2
         violation = _relu(b["min_lon_acc"] - ax) ** 2 + _relu(ax - b["max_lon_acc"]) ** 2 \
             + _relu(ca.fabs(ay) - b["max_lat_acc"]) ** 2 + 0.1 * _relu(ca.fabs(jx) - b["max_lon_jerk"]) ** 2
-        comfort = ca.sum2(smooth + 10 * violation) / f
+        comfort = ca.sum2(smooth + 2 * violation) / f
         ramp = ca.DM(np.arange(1, f + 1) / f).T
         lane = ca.sum2(ca.repmat(ramp, k, 1) * ((Y - LANE_Y) / (LANE_WIDTH / 2)) ** 2) / f
         road = ca.sum2(OFFROAD) / f

@@ -1,0 +1,153 @@
+"""The planner's choices in constructed highway scenes, its fallback, and its registry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from citsim.predictors.base import ConstantVelocity
+from envs.road import LANE_WIDTH
+from planners.config import PlannerConfig, PlannerConfigError, load_planner_config
+from planners.planner import Planner
+from planners.registry import PLANNER_NAMES, PlannerError, check_planner
+from planner_scenes import EGO_X, highway_layout, scene
+
+DESIRED = 25.0
+
+
+@pytest.fixture(scope="module")
+def layout():
+    return highway_layout()
+
+
+def make_planner(layout, predictor=None, config=None) -> Planner:
+    return Planner("test", predictor or ConstantVelocity(), layout, DESIRED, config)
+
+
+def end_speed(decision) -> float:
+    return float(np.hypot(*decision.refined.velocity[decision.chosen, -1]))
+
+
+def test_empty_road_keeps_its_lane_at_the_desired_speed(layout):
+    decision = make_planner(layout).plan(scene(ego_lane=1, ego_speed=DESIRED))
+    assert not decision.fallback
+    assert decision.plan.label.startswith("keep/")
+    assert np.allclose(decision.plan.waypoints[:, 1], 1 * LANE_WIDTH, atol=0.2)
+    assert end_speed(decision) == pytest.approx(DESIRED, abs=1.0)
+
+
+def test_empty_road_from_a_lower_speed_speeds_up(layout):
+    decision = make_planner(layout).plan(scene(ego_lane=1, ego_speed=18.0))
+    assert decision.plan.label.startswith("keep/")
+    assert end_speed(decision) > 22.0
+
+
+def test_no_lane_change_into_a_car_alongside(layout):
+    # a slow leader makes changing lanes attractive; the car alongside on the left must rule that side out
+    others = [(1, 25.0, 15.0), (0, 0.0, DESIRED)]
+    decision = make_planner(layout).plan(scene(ego_lane=1, ego_speed=DESIRED, others=others))
+    assert not decision.plan.label.startswith("left/")
+    left = [i for i, label in enumerate(decision.proposals.labels) if label.startswith("left/")]
+    assert left and decision.scores.risk[left].min() > decision.scores.risk[decision.chosen]
+
+
+def test_cars_alongside_on_both_sides_keep_the_lane(layout):
+    others = [(1, 30.0, 18.0), (0, 0.0, DESIRED), (2, 1.0, DESIRED)]
+    decision = make_planner(layout).plan(scene(ego_lane=1, ego_speed=DESIRED, others=others))
+    assert decision.plan.label.startswith("keep/")
+
+
+def test_a_stopped_car_ahead_means_braking_or_changing_lanes(layout):
+    decision = make_planner(layout).plan(scene(ego_lane=1, ego_speed=DESIRED, others=[(1, 100.0, 0.0)]))
+    assert not decision.fallback
+    changes = not decision.plan.label.startswith("keep/")
+    assert changes or end_speed(decision) < 0.6 * DESIRED
+    assert decision.scores.risk[decision.chosen] < 0.05
+
+
+def test_a_stopped_car_ahead_with_both_sides_taken_means_braking(layout):
+    others = [(1, 100.0, 0.0), (0, -2.0, DESIRED), (2, 2.0, DESIRED), (0, 9.0, DESIRED), (2, -9.0, DESIRED)]
+    decision = make_planner(layout).plan(scene(ego_lane=1, ego_speed=DESIRED, others=others))
+    assert decision.plan.label.startswith("keep/")
+    assert end_speed(decision) < 0.6 * DESIRED
+    last_x = decision.plan.waypoints[-1, 0] - EGO_X
+    assert last_x < 100.0 - 5.0
+
+
+def test_every_candidate_blocked_triggers_the_fallback(layout):
+    # a stopped car 8 m ahead cannot be avoided by braking; both neighbouring lanes are taken alongside
+    others = [(1, 8.0, 0.0), (0, 0.0, DESIRED), (2, 0.0, DESIRED)]
+    planner = make_planner(layout)
+    decision = planner.plan(scene(ego_lane=1, ego_speed=DESIRED, others=others))
+    assert "risk" in decision.fallback
+    assert decision.chosen == -1 and planner.fallbacks == 1
+    assert decision.plan.label == "fallback/brake"
+    assert np.allclose(decision.plan.waypoints[:, 1], LANE_WIDTH, atol=0.2)  # stays in its lane
+    assert np.all(np.diff(np.diff(np.r_[EGO_X, decision.plan.waypoints[:, 0]])) <= 1e-6)  # slows down
+
+
+class Failing:
+    name = "failing"
+    conditional = True
+
+    def predict(self, scene, plans, targets=None):
+        raise RuntimeError("model exploded")
+
+
+def test_a_failing_predictor_triggers_the_fallback_without_crashing(layout):
+    planner = make_planner(layout, predictor=Failing())
+    decision = planner.plan(scene(ego_lane=1, ego_speed=DESIRED, others=[(1, 30.0, 20.0)]))
+    assert "failing" in decision.fallback and "model exploded" in decision.fallback
+    assert planner.fallbacks == 1 and decision.plan.label == "fallback/brake"
+
+
+def test_lane_changes_are_only_proposed_into_existing_lanes(layout):
+    decision = make_planner(layout).plan(scene(ego_lane=0, ego_speed=DESIRED))
+    assert not any(label.startswith("left/") for label in decision.proposals.labels)
+    assert any(label.startswith("right/") for label in decision.proposals.labels)
+
+
+def test_timing_covers_every_stage(layout):
+    decision = make_planner(layout).plan(scene(ego_lane=1, ego_speed=DESIRED, others=[(1, 30.0, 20.0)]))
+    assert set(decision.timing_ms) == {"scene", "propose", "refine", "predict", "score", "total"}
+    assert decision.timing_ms["total"] >= decision.timing_ms["score"] > 0
+
+
+def test_unknown_planner_lists_the_valid_ones():
+    with pytest.raises(ValueError, match="valid: cit, pip, cslstm, cv, idm, oracle"):
+        check_planner("pdm")
+    assert check_planner("cv") == "cv" and "oracle" in PLANNER_NAMES
+
+
+def test_config_file_overrides_and_rejects_unknown_keys(tmp_path):
+    good = tmp_path / "planner.toml"
+    good.write_text("replan_period_s = 0.4\n[cost.weights]\nrisk = 10.0\n[proposal]\nnum_candidates = 9\n")
+    config = load_planner_config(good)
+    assert config.replan_period_s == 0.4 and config.cost.weights.risk == 10.0
+    assert config.proposal.num_candidates == 9 and config.refine == PlannerConfig().refine
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[cost.weights]\nrisky = 1.0\n")
+    with pytest.raises(PlannerConfigError, match=r"bad.toml.*'risky'.*valid:.*risk"):
+        load_planner_config(bad)
+
+
+def test_shipped_planner_config_matches_the_defaults():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "experiments" / "configs" / "planner.toml"
+    assert load_planner_config(path) == PlannerConfig()
+
+
+def test_learned_planner_without_weights_says_what_is_missing(monkeypatch):
+    import planners.registry as registry
+
+    def no_weights(name, checkpoint=None):
+        raise FileNotFoundError(f"citsim/weights/{name}: no checkpoint")
+
+    monkeypatch.setattr("citsim.predictors.load_predictor", no_weights)
+    registry.learned_predictor.cache_clear()
+    try:
+        with pytest.raises(PlannerError, match=r"'pip'.*weights.*available now: cv, idm, oracle"):
+            check_planner("pip")
+    finally:
+        registry.learned_predictor.cache_clear()
