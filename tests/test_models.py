@@ -208,3 +208,4 @@ def test_predictor_refuses_nan_plans_and_bad_targets():
         predictor.predict(scene, plans)
     with pytest.raises(ValueError, match="out of range"):
         predictor.predict(scene, np.zeros((1, 5, 2)), targets=np.array([99]))
+    assert predictor.predict(scene, np.zeros((3, 5, 2)), targets=np.array([], int)).mean.shape == (3, 0, 6, 25, 2)

@@ -7,8 +7,8 @@ import torch
 
 from citsim.models.batch import densify_plans, make_input
 from citsim.models.network import ConditionalNet
-from citsim.predictors.base import Prediction, check_inputs, default_targets
-from envs.scene import Scene
+from citsim.predictors.base import NUM_MODES, Prediction, check_inputs, default_targets
+from envs.scene import FUTURE_FRAMES, Scene
 
 
 class NeuralPredictor:
@@ -26,6 +26,12 @@ class NeuralPredictor:
             raise ValueError(f"targets {targets.tolist()} out of range for a scene of {scene.num_agents} agents")
         if not np.all(scene.history_mask[targets, -1]):
             raise ValueError(f"targets {targets[~scene.history_mask[targets, -1]].tolist()} are not tracked now")
+        if len(targets) == 0:
+            k = len(plans)
+            return Prediction(targets, np.zeros((k, 0, NUM_MODES, FUTURE_FRAMES, 2), np.float32),
+                              np.ones((k, 0, NUM_MODES, FUTURE_FRAMES, 2), np.float32),
+                              np.zeros((k, 0, NUM_MODES, FUTURE_FRAMES), np.float32),
+                              np.full((k, 0, NUM_MODES), 1.0 / NUM_MODES, np.float32))
         dense = densify_plans(plans, scene.history[0, -1, 2:4])
         inp = make_input(scene.history[None], scene.history_mask[None], np.ones((1, scene.num_agents), bool),
                          np.zeros(len(targets), np.int64), targets, dense[None])
