@@ -182,3 +182,11 @@ def test_cli_reports_bad_input_with_exit_status_2(tmp_path, capsys):
     assert main(["convert", "--format", "ngsim", str(src), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert f"citsim convert: error: {src}: row 3: field v_Class is not a number: 'car'" in err
+
+
+def test_converted_samples_are_all_usable_for_training(tmp_path):
+    from citsim.training.data import load_samples
+    src = write(tmp_path / "ngsim.txt", ngsim_rows())
+    convert("ngsim", [src], tmp_path / "out", split=None, progress=False)
+    data = DatasetReader(tmp_path / "out.citsim").read_all()
+    assert len(load_samples(tmp_path / "out.citsim")["origin"]) == len(data["origin"])
