@@ -21,6 +21,7 @@ from envs.scene import FRAME_DT, HISTORY_FRAMES, STATE_FIELDS, Scene
 from envs.world import Collision, World
 
 EXIT_LINGER_S = 2.0  # after taking the exit the episode ends this much later
+HIGHWAY_SPEED_SHARE = 0.8  # highway success: mean speed at least this share of the desired speed
 FOLLOWER_RANGE_M = 40.0  # vehicles this close behind the ego count as its followers
 
 
@@ -158,7 +159,7 @@ class Episode:
         elif self.scenario.road == "exit":
             goal = self._exit_time is not None
         else:
-            goal = mean_speed >= 0.85 * self.scenario.ego_target_speed_mps
+            goal = mean_speed >= HIGHWAY_SPEED_SHARE * self.scenario.ego_target_speed_mps
         on_road = self.termination != "off_road"
         return {
             "scenario": self.scenario.name,

@@ -33,6 +33,7 @@ class World:
         self.rng = np.random.default_rng(self.seed)
         self.layout: RoadLayout = build_road(scenario, np.random.RandomState(self.seed))
         self.road = self.layout.road
+        self._lanes = self.road.network.lanes_list()
         self.dt = 1.0 / scenario.simulation_hz
         self.ticks_per_frame = scenario.simulation_hz // FRAME_HZ
         self.frame = 0
@@ -149,7 +150,9 @@ class World:
         return self.layout.lane_number(self.ego.lane_index)
 
     def ego_on_road(self) -> bool:
-        return bool(self.ego.on_road)
+        """Whether the ego's centre lies on any lane (highway-env's ``on_road`` checks only the closest one)."""
+        position = self.ego.position
+        return any(lane.on_lane(position) for lane in self._lanes)
 
     def merged(self) -> bool:
         """merge: the ego has left the ramp for a main lane."""
