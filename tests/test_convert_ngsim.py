@@ -190,3 +190,14 @@ def test_converted_samples_are_all_usable_for_training(tmp_path):
     convert("ngsim", [src], tmp_path / "out", split=None, progress=False)
     data = DatasetReader(tmp_path / "out.citsim").read_all()
     assert len(load_samples(tmp_path / "out.citsim")["origin"]) == len(data["origin"])
+
+
+def test_cli_json_summary_matches_the_files(tmp_path, capsys):
+    import json
+    src = write(tmp_path / "ngsim.txt", ngsim_rows())
+    assert run_cli("--format", "ngsim", str(src), "--out", str(tmp_path / "out"), "--split", "0.5,0.2,0.3",
+                   "--json") == 0
+    summary = json.loads(capsys.readouterr().out)
+    for name, out in summary["outputs"].items():
+        assert len(DatasetReader(out["path"])) == out["samples"] > 0
+    assert summary["samples"] == sum(out["samples"] for out in summary["outputs"].values())

@@ -22,8 +22,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="NGSIM .txt files, highD NN_tracks.csv files or folders of them, or .mat files")
     parser.add_argument("--out", required=True, type=Path,
                         help="output path stem: writes OUT_train/_val/_test.citsim (OUT.citsim with --split none)")
-    parser.add_argument("--split", default=",".join(f"{f:g}" for f in PAPER_SPLIT),
-                        help="train,val,test fractions of each recording's vehicles, or 'none' (default: 0.7,0.1,0.2)")
+    parser.add_argument("--split", help="train,val,test fractions of each recording's vehicles, or 'none' "
+                        f"(default: {','.join(f'{f:g}' for f in PAPER_SPLIT)}; 'none' for .mat files, "
+                        "which their authors split already)")
     parser.add_argument("--seed", type=int, default=None,
                         help="shuffle vehicles with this seed before splitting (default: split by id order, as PiP)")
     parser.add_argument("--max-agents", type=int, default=DEFAULT_MAX_AGENTS,
@@ -35,7 +36,11 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    summary = convert(args.format, args.inputs, args.out, split=parse_split(args.split), seed=args.seed,
+    if args.split is not None:
+        split = parse_split(args.split)
+    else:
+        split = None if args.format == "mat" else PAPER_SPLIT
+    summary = convert(args.format, args.inputs, args.out, split=split, seed=args.seed,
                       max_agents=args.max_agents, stride=args.stride, mat_unit=args.mat_unit, mat_hz=args.mat_hz)
     log = sys.stderr if args.json else sys.stdout
     for name, out in summary["outputs"].items():
