@@ -82,7 +82,8 @@ def rates(table: list[dict], planners: list[str], metrics: list[tuple[str, str]]
         ax.set_xticks(range(len(groups)), groups, rotation=20)
         ax.set_ylim(0, 1.05)
         ax.set_title(label)
-    axes[0].legend(fontsize=7, frameon=False, ncols=min(len(planners), 3))
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncols=len(labels), frameon=False, bbox_to_anchor=(0.5, 1.06))
     return to_svg(fig)
 
 

@@ -10,8 +10,8 @@ from citsim.bench import plots
 from citsim.bench.tables import HEADLINE, METRICS, format_estimate, group_table, rescore_against_oracle
 from citsim.metrics import TTC_HORIZON_S
 
-KINDS = {name: kind for name, _, kind in METRICS}
-LABELS = {name: label for name, label, _ in METRICS}
+KINDS = {name: kind for name, _, kind, _ in METRICS}
+LABELS = {name: label for name, label, _, _ in METRICS}
 METRICS_DOC = "docs/metrics.md"
 
 
@@ -109,7 +109,7 @@ def write_report(out: Path, suite: dict, rows: list[dict], recordings: dict, com
         body.append(f"<figure><figcaption>{html.escape(caption)}</figcaption>{svg}</figure>")
     md += ["## All metrics", ""]
     body.append("<h2>All metrics</h2>")
-    names = [n for n, _, _ in METRICS]
+    names = [n for n, *_ in METRICS]
     for (scenario, traffic), section in sections.items():
         header, lines = _rows_of(section, names)
         md += [f"### {scenario}, {traffic} traffic", "", _markdown_table(header, lines), ""]

@@ -12,28 +12,31 @@ from citsim.metrics import with_reference_progress
 
 Z95 = 1.959963984540054
 
-# (row field, label, kind): "rate" fields are booleans (Wilson interval), "mean" fields numbers (Student t).
+# (row field, label, kind, (low, high) range): "rate" fields are booleans (Wilson interval), "mean" fields
+# numbers (Student t interval, clipped to the field's range).
+UNIT = (0.0, 1.0)
+NONNEGATIVE = (0.0, math.inf)
 METRICS = (
-    ("score", "score", "mean"),
-    ("success", "success", "rate"),
-    ("at_fault_collision", "at-fault collision", "rate"),
-    ("collision", "any collision", "rate"),
-    ("off_road", "off road", "rate"),
-    ("making_progress", "making progress", "rate"),
-    ("progress_ratio", "progress ratio", "mean"),
-    ("ttc_within_bound", "TTC within bound", "rate"),
-    ("speed_limit_compliance", "speed-limit compliance", "mean"),
-    ("comfortable", "comfortable", "rate"),
-    ("driving_direction", "driving direction", "mean"),
-    ("mean_speed_mps", "mean speed (m/s)", "mean"),
-    ("time_to_goal_s", "time to merge/exit (s)", "mean"),
-    ("min_gap_m", "min gap (m)", "mean"),
-    ("min_ttc_s", "min TTC within 3 s (s)", "mean"),
-    ("follower_max_decel_mps2", "follower max braking (m/s²)", "mean"),
-    ("follower_hard_brake_s", "follower hard braking (s)", "mean"),
-    ("latency_p50_ms", "latency p50 (ms)", "mean"),
-    ("latency_p95_ms", "latency p95 (ms)", "mean"),
-    ("fallbacks", "fallbacks", "mean"),
+    ("score", "score", "mean", UNIT),
+    ("success", "success", "rate", UNIT),
+    ("at_fault_collision", "at-fault collision", "rate", UNIT),
+    ("collision", "any collision", "rate", UNIT),
+    ("off_road", "off road", "rate", UNIT),
+    ("making_progress", "making progress", "rate", UNIT),
+    ("progress_ratio", "progress ratio", "mean", UNIT),
+    ("ttc_within_bound", "TTC within bound", "rate", UNIT),
+    ("speed_limit_compliance", "speed-limit compliance", "mean", UNIT),
+    ("comfortable", "comfortable", "rate", UNIT),
+    ("driving_direction", "driving direction", "mean", UNIT),
+    ("mean_speed_mps", "mean speed (m/s)", "mean", NONNEGATIVE),
+    ("time_to_goal_s", "time to merge/exit (s)", "mean", NONNEGATIVE),
+    ("min_gap_m", "min gap (m)", "mean", NONNEGATIVE),
+    ("min_ttc_s", "min TTC within 3 s (s)", "mean", NONNEGATIVE),
+    ("follower_max_decel_mps2", "follower max braking (m/s²)", "mean", NONNEGATIVE),
+    ("follower_hard_brake_s", "follower hard braking (s)", "mean", NONNEGATIVE),
+    ("latency_p50_ms", "latency p50 (ms)", "mean", NONNEGATIVE),
+    ("latency_p95_ms", "latency p95 (ms)", "mean", NONNEGATIVE),
+    ("fallbacks", "fallbacks", "mean", NONNEGATIVE),
 )
 HEADLINE = ("score", "success", "at_fault_collision", "progress_ratio", "ttc_within_bound", "comfortable",
             "mean_speed_mps", "follower_max_decel_mps2", "latency_p95_ms")
@@ -60,8 +63,8 @@ def wilson(successes: int, n: int) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def estimate(values: list, kind: str) -> Estimate:
-    """Mean and 95 % interval of the non-missing ``values`` (Wilson for rates, Student t for means)."""
+def estimate(values: list, kind: str, bounds: tuple[float, float] = (-math.inf, math.inf)) -> Estimate:
+    """Mean and 95 % interval of the non-missing ``values`` (Wilson for rates, Student t within ``bounds``)."""
     x = np.array([float(v) for v in values if v is not None], dtype=np.float64)
     n = len(x)
     if n == 0:
@@ -73,7 +76,7 @@ def estimate(values: list, kind: str) -> Estimate:
         return Estimate(mean, None, None, 1)
     else:
         half = float(stats.t.ppf(0.975, n - 1) * x.std(ddof=1) / math.sqrt(n))
-        low, high = mean - half, mean + half
+        low, high = max(mean - half, bounds[0]), min(mean + half, bounds[1])
     return Estimate(mean, low, high, n)
 
 
@@ -97,7 +100,8 @@ def group_table(rows: list[dict]) -> list[dict]:
         references = sorted({m["progress_reference"] for m in members})
         entry = {"scenario": scenario, "traffic": traffic, "planner": planner, "episodes": len(members),
                  "progress_reference": "+".join(references),
-                 "metrics": {name: estimate([m.get(name) for m in members], kind) for name, _, kind in METRICS}}
+                 "metrics": {name: estimate([m.get(name) for m in members], kind, bounds)
+                             for name, _, kind, bounds in METRICS}}
         table.append(entry)
     return table
 

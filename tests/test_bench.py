@@ -1,0 +1,123 @@
+"""citsim bench: suites, the results file, resuming, failures (idm episodes, so no planner weights needed)."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from citsim.bench import execute
+from citsim.bench.benchmark import comparable, run_suite
+from citsim.bench.results import REJECTED_NAME, RESULTS_NAME, ResultsError, ResultsFile, encode
+from citsim.bench.suite import Suite, SuiteError, load_suite
+from citsim.cli import main as cli
+
+SUITES = Path(__file__).resolve().parents[1] / "experiments" / "suites"
+
+
+def tiny(**changes) -> Suite:
+    values = dict(name="tiny", scenarios=("merge",), planners=("idm",), episodes=2, seed=3, workers=1,
+                  record_worst=False)
+    return Suite(**{**values, **changes})
+
+
+def lines(folder: Path) -> list[dict]:
+    return [json.loads(line) for line in (folder / RESULTS_NAME).read_text().splitlines()]
+
+
+def test_every_planner_meets_the_same_seeds():
+    jobs = tiny(scenarios=("merge", "exit"), planners=("cv", "idm", "oracle"), traffic=("reactive", "replay")).jobs()
+    assert len(jobs) == 2 * 2 * 2 * 3 and len({j["key"] for j in jobs}) == len(jobs)
+    seeds = {}
+    for job in jobs:
+        seeds.setdefault(job["planner"], set()).add((job["scenario"]["name"], job["traffic"], job["seed"]))
+    assert seeds["cv"] == seeds["idm"] == seeds["oracle"]
+
+
+def test_shipped_suites_load():
+    for name in ("quick", "full"):
+        suite = load_suite(SUITES / f"{name}.toml")
+        assert suite.name == name and set(suite.traffic) == {"reactive", "replay"}
+        assert set(suite.planners) == {"cit", "pip", "cslstm", "cv", "idm", "oracle"}
+
+
+@pytest.mark.parametrize("text, message", [
+    ('scenarios = ["merge"]\nplanners = ["idm"]\nepisode = 3\n', "unknown key"),
+    ('scenarios = ["merge"]\nplanners = ["idm", "mpc"]\n', "valid: cit, pip, cslstm, cv, idm, oracle"),
+    ('scenarios = ["merge"]\nplanners = ["idm"]\ntraffic = "logged"\n', "valid: reactive, replay, both"),
+    ('scenarios = ["mergee"]\nplanners = ["idm"]\n', "built-ins: merge, highway, exit"),
+    ('planners = ["idm"]\n', "missing key 'scenarios'"),
+    ('scenarios = ["merge"]\nplanners = ["idm"]\nepisodes = 0\n', "episodes must be a positive integer"),
+])
+def test_bad_suite_files_are_named(tmp_path, text, message):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    with pytest.raises(SuiteError, match=message) as err:
+        load_suite(path)
+    assert str(path) in str(err.value)
+
+
+def test_results_file_sets_torn_corrupt_and_duplicate_lines_aside(tmp_path):
+    good = {"key": "a", "planner": "idm", "scenario": "merge", "scenario_digest": "d", "traffic": "reactive",
+            "seed": 0, "score": 0.5}
+    text = encode(good) + "{not json\n" + encode({"key": "b"}) + encode(good) + encode({**good, "key": "c"})[:20]
+    (tmp_path / RESULTS_NAME).write_text(text)
+    with ResultsFile(tmp_path) as results:
+        found = results.open()
+        assert list(found.rows) == ["a"]
+        assert [r.line for r in found.rejected] == [2, 3, 4, 5]
+        assert "incomplete last line" in found.rejected[-1].reason and "duplicate" in found.rejected[2].reason
+        results.append({**good, "key": "d"})
+    assert [r["key"] for r in lines(tmp_path)] == ["a", "d"]
+    assert len((tmp_path / REJECTED_NAME).read_text().splitlines()) == 4
+
+
+def test_one_writer_per_results_folder(tmp_path):
+    with ResultsFile(tmp_path) as first:
+        first.open()
+        with pytest.raises(ResultsError, match="another citsim bench"):
+            ResultsFile(tmp_path).open()
+
+
+def test_rerun_resumes_and_reruns_a_torn_last_line(tmp_path):
+    first = run_suite(tiny(), tmp_path, progress=False)
+    assert first.ran == 2 and [r["seed"] for r in first.rows] == [3, 4]
+    again = run_suite(tiny(), tmp_path, progress=False)
+    assert (again.ran, again.resumed) == (0, 2)
+    path = tmp_path / RESULTS_NAME
+    data = path.read_bytes()
+    path.write_bytes(data[: data.rindex(b"\n", 0, len(data) - 1) + 40])  # kill -9 in the middle of the last line
+    resumed = run_suite(tiny(episodes=3), tmp_path, progress=False)
+    assert (resumed.ran, resumed.resumed, resumed.rejected) == (2, 1, 1)
+    keys = [r["key"] for r in lines(tmp_path)]
+    assert len(keys) == len(set(keys)) == 3
+    assert [comparable(r) for r in resumed.rows[:2]] == [comparable(r) for r in first.rows]
+
+
+def test_a_failing_episode_is_reported_not_written(tmp_path, monkeypatch):
+    def boom(job, recording=None):
+        if job["seed"] == 4:
+            raise RuntimeError("planner exploded")
+        return real(job, recording)
+
+    real = execute.run_job
+    monkeypatch.setattr(execute, "run_job", boom)
+    run = run_suite(tiny(), tmp_path, progress=False)
+    assert run.ran == 1 and [k for k, _ in run.failures] == [tiny().jobs()[1]["key"]]
+    assert "planner exploded" in run.failures[0][1]
+    assert [r["seed"] for r in lines(tmp_path)] == [3]
+
+
+def test_cli_rejects_unknown_planners_with_the_valid_names(capsys):
+    assert cli(["bench", "--planners", "idm,mpc", "--out", "unused"]) == 2
+    assert "valid: cit, pip, cslstm, cv, idm, oracle" in capsys.readouterr().err
+
+
+def test_cli_runs_a_tiny_suite_and_prints_json(tmp_path, capsys):
+    code = cli(["bench", "--scenarios", "merge", "--planners", "idm", "--episodes", "1", "--workers", "1",
+                "--traffic", "replay", "--out", str(tmp_path), "--no-recordings", "--json"])
+    assert code == 0
+    document = json.loads(capsys.readouterr().out)
+    (group,) = document["groups"]
+    assert (group["scenario"], group["traffic"], group["planner"], group["episodes"]) == ("merge", "replay", "idm", 1)
+    assert group["metrics"]["score"]["mean"] == lines(tmp_path)[0]["score"]
+    assert (tmp_path / "report.html").is_file() and (tmp_path / "report.md").is_file()
