@@ -50,7 +50,7 @@ class RefineConfig:
     waypoint_weight: tuple[float, float] = (4.0, 8.0)  # extra, on the five 1 Hz waypoints
     acc_weight: tuple[float, float] = (0.5, 2.0)
     jerk_weight: tuple[float, float] = (0.02, 0.05)
-    eps: float = 1e-3  # OSQP absolute and relative tolerance
+    eps: float = 1e-4  # OSQP absolute and relative tolerance
     max_iter: int = 4000
 
 

@@ -129,7 +129,7 @@ class TrajectoryRefiner:
         offsets = np.stack([np.zeros_like(ca), ca, cj], axis=1)  # speeds have no frame-0 offset (z_0 = 0)
         self._solver.update(q=q.ravel(), l=(lower - offsets).ravel(), u=(upper - offsets).ravel())
         self._solver.warm_start(x=self._warm_start(r, keys, position, time_s).ravel())
-        result = self._solver.solve()
+        result = self._solver.solve(raise_error=False)  # a failed solve is reported through its status
         if result.info.status not in ACCEPTED:
             raise RefineError(f"OSQP: {result.info.status} after {result.info.iter} iterations")
         z = result.x.reshape(2, kmax, n)[:, :k].transpose(1, 2, 0)  # (K, n, 2) relative positions

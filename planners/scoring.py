@@ -148,7 +148,7 @@ class CostModel:
         discounted_risk = _fold(frame_risk * discount, ca.fmax)
 
         # time to collision against every mode's mean, for vehicles on the ego's path
-        on_path = 1 / (1 + ca.exp(-(hw + c.lateral_margin_m - ca.fabs(dy)) / 0.25))
+        on_path = 0.5 * (1 + ca.tanh((hw + c.lateral_margin_m - ca.fabs(dy)) / 0.5))  # smooth step, no overflow
         ahead = dx > 0
         closing = ca.sign(dx) * (ca.mtimes(spread, vx) - VO)
         gap = ca.fabs(dx) - hl

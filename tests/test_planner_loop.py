@@ -1,0 +1,51 @@
+"""Closed loop: the runner's contract, and the cv planner driving real merges without crashing."""
+
+from __future__ import annotations
+
+import pytest
+
+from citsim.runner import run_episode, simulate
+from envs.scenarios import builtin
+
+
+def short(name: str, seconds: float):
+    return builtin(name).with_overrides(duration_s=seconds)
+
+
+def test_simulate_reports_one_latency_per_cycle():
+    episode, stats = simulate(short("merge", 3.0), "cv", 1)
+    assert episode.done and episode.time_s == pytest.approx(3.0)
+    assert stats["cycles"] == len(stats["latency_ms"]) == 5  # 3 s at the default 0.6 s replanning period
+    assert stats["fallbacks"] == 0 and all(ms > 0 for ms in stats["latency_ms"])
+
+
+def test_run_episode_keeps_the_summary_schema_and_adds_planner_figures():
+    record = run_episode(short("highway", 2.0), "cv", 0)
+    for key in ("planner", "scenario", "seed", "collision", "success", "progress_m", "mean_speed_mps", "min_ttc_s",
+                "termination", "latency_ms", "fallbacks", "comfort_violations"):
+        assert key in record
+    assert set(record["latency_ms"]) == {"p50", "p95"} and record["latency_ms"]["p95"] >= record["latency_ms"]["p50"]
+
+
+def test_idm_reference_runs_without_planning_cycles():
+    record = run_episode(short("merge", 2.0), "idm", 0)
+    assert record["planner"] == "idm" and record["latency_ms"] == {"p50": None, "p95": None}
+
+
+def test_unknown_traffic_is_refused():
+    with pytest.raises(ValueError, match="traffic"):
+        simulate(short("merge", 1.0), "cv", 0, traffic="ghost")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cv_planner_merges_without_crashing_into_visible_cars(seed):
+    record = run_episode(builtin("merge"), "cv", seed)
+    assert not record["collision"], record
+    assert record["success"] and record["fallbacks"] == 0
+
+
+@pytest.mark.slow
+def test_oracle_merges_and_reports_its_rollout_time():
+    record = run_episode(short("merge", 6.0), "oracle", 0)
+    assert not record["collision"] and record["oracle_ms"]["p50"] > 0
