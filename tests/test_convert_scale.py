@@ -1,4 +1,4 @@
-"""Conversion memory is that of one recording (plus the writers' chunk buffers), whatever the number of recordings (slow)."""
+"""Conversion memory is one recording's (plus the writers' chunk buffers), however many recordings (slow)."""
 
 from __future__ import annotations
 

@@ -91,6 +91,48 @@ def input_files(fmt: str, inputs: Sequence[Path]) -> list[Path]:
     return list(inputs)
 
 
+class _Outputs:
+    """The open output files of one conversion (one per split), fed batch by batch, with their counts."""
+
+    def __init__(self, stack: ExitStack, paths: dict[str, Path], max_agents: int, metadata: dict):
+        self.paths = paths
+        self.writers = [stack.enter_context(DatasetWriter(path, sample_fields(max_agents), {**metadata, "split": name}))
+                        for name, path in paths.items()]
+        self.counts = {name: {"samples": 0, "targets": 0} for name in paths}
+        self.groups = 0
+
+    def write(self, batch: dict[str, np.ndarray], part: np.ndarray) -> None:
+        """Number the samples' groups and send each to the file of its split index ``part``."""
+        n = len(part)
+        batch["group"] = np.arange(self.groups, self.groups + n)
+        self.groups += n
+        for k, (name, writer) in enumerate(zip(self.paths, self.writers)):
+            sel = part == k
+            if sel.any():
+                writer.append({key: value[sel] for key, value in batch.items()})
+                self.counts[name]["samples"] += int(sel.sum())
+                self.counts[name]["targets"] += int(batch["is_target"][sel].sum())
+
+    def check_filled(self, source: str, split_given: bool) -> None:
+        empty = [name for name, c in self.counts.items() if c["samples"] == 0]
+        if empty:
+            raise ConvertError(f"{source}: no samples for the {' and '.join(empty)} split(s): no ego with 3 s of "
+                               f"history and 5 s of future has a target vehicle (full history and future, within "
+                               f"{AREA.area_ahead_m:g} m and {AREA.area_lanes} lane)"
+                               + ("; give more vehicles or --split none" if split_given else ""))
+
+
+def _convert_recording(tracks: Tracks, index: int, outputs: _Outputs, split: Sequence[float] | None,
+                       seed: int | None, max_agents: int, stride: int, bar: tqdm) -> None:
+    if split is not None:
+        ids, split_index = split_vehicles(tracks.vehicle, split, seed, index)
+    for batch in iter_samples(tracks, max_agents, index, stride):
+        bar.update(1)
+        if batch is not None:
+            ego = batch["agent_id"][:, 0]
+            outputs.write(batch, np.zeros(len(ego), int) if split is None else split_index[np.searchsorted(ids, ego)])
+
+
 def convert(fmt: str, inputs: Sequence[Path], out: Path, split: Sequence[float] | None = PAPER_SPLIT,
             seed: int | None = None, max_agents: int = DEFAULT_MAX_AGENTS, stride: int = 1,
             mat_unit: str = "feet", mat_hz: float = mat.DEFAULT_HZ, progress: bool = True) -> dict:
@@ -109,40 +151,17 @@ def convert(fmt: str, inputs: Sequence[Path], out: Path, split: Sequence[float] 
                 "target_behind_m": AREA.area_behind_m, "target_lanes": AREA.area_lanes,
                 "context_range_m": CONTEXT_RANGE_M,
                 "episode_seed": "index into metadata.recordings", "frame": "5 Hz frame index in the recording"}
-    counts = {name: {"samples": 0, "targets": 0} for name in paths}
     with ExitStack() as stack:
-        writers = [stack.enter_context(DatasetWriter(path, sample_fields(max_agents), {**metadata, "split": name}))
-                   for name, path in paths.items()]
-        groups = 0
+        outputs = _Outputs(stack, paths, max_agents, metadata)
         for i, path in enumerate(files):
             for tracks in read(path):
-                index = len(recordings)
                 recordings.append(tracks.name)
-                ids, split_index = (None, None) if split is None else split_vehicles(tracks.vehicle, split, seed, index)
-                bar = tqdm(total=len(frame_range(tracks)), desc=f"[{i + 1}/{len(files)}] {Path(tracks.name).name}",
-                           unit="frame", file=sys.stderr, disable=not progress, leave=False)
-                for batch in iter_samples(tracks, max_agents, index, stride):
-                    bar.update(1)
-                    if batch is None:
-                        continue
-                    n = len(batch["origin"])
-                    batch["group"] = np.arange(groups, groups + n)
-                    groups += n
-                    ego = batch["agent_id"][:, 0]
-                    part = np.zeros(n, int) if split is None else split_index[np.searchsorted(ids, ego)]
-                    for k, (name, writer) in enumerate(zip(paths, writers)):
-                        sel = part == k
-                        if sel.any():
-                            writer.append({key: value[sel] for key, value in batch.items()})
-                            counts[name]["samples"] += int(sel.sum())
-                            counts[name]["targets"] += int(batch["is_target"][sel].sum())
-                bar.close()
+                with tqdm(total=len(frame_range(tracks)), desc=f"[{i + 1}/{len(files)}] {Path(tracks.name).name}",
+                          unit="frame", file=sys.stderr, disable=not progress, leave=False) as bar:
+                    _convert_recording(tracks, len(recordings) - 1, outputs, split, seed, max_agents, stride, bar)
                 del tracks  # free this recording before the next one is read
-        empty = [name for name, c in counts.items() if c["samples"] == 0]
-        if empty:
-            raise ConvertError(f"{', '.join(str(f) for f in files)}: no samples for the {' and '.join(empty)} "
-                               f"split(s): no ego with 3 s of history and 5 s of future has a target vehicle "
-                               f"(full history and future, within {AREA.area_ahead_m:g} m and {AREA.area_lanes} lane)"
-                               + ("" if split is None else "; give more vehicles or --split none"))
+        source = str(files[0]) if len(files) == 1 else f"{files[0]} and {len(files) - 1} more input(s)"
+        outputs.check_filled(source, split is not None)
+    counts = outputs.counts
     return {"format": fmt, "recordings": list(recordings), "samples": sum(c["samples"] for c in counts.values()),
             "outputs": {name: {"path": str(paths[name]), **counts[name]} for name in paths}}
