@@ -161,3 +161,11 @@ def test_cli_converts_a_mat_file_whole_by_default(tmp_path):
     command.register(parser)
     assert command.main(parser.parse_args(["--format", "mat", str(src), "--out", str(tmp_path / "pip")])) == 0
     assert [p.name for p in tmp_path.glob("pip*")] == ["pip.citsim"]
+
+
+@pytest.mark.parametrize("head", [b"", b"MATLAB 5.0 MAT-file".ljust(128), b"\x89HDF\r\n\x1a\n"])
+def test_unreadable_file_is_refused_with_its_name(tmp_path, head):
+    src = tmp_path / "broken.mat"
+    src.write_bytes(head + b"\x00garbage" * 20)
+    with pytest.raises(ConvertError, match=r"broken\.mat: not a readable MATLAB"):
+        _convert(tmp_path, src)

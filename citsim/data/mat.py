@@ -66,15 +66,19 @@ class _Hdf5Mat:
             self.file = h5py.File(path, "r")
         except OSError as err:
             raise ConvertError(f"{path}: not a readable MATLAB v7.3 file ({err})") from None
-        for key in ("traj", "tracks"):
-            if key not in self.file:
-                raise ConvertError(f"{path}: no variable {key!r} (has {', '.join(sorted(self.file.keys()))})")
-        traj = self.file["traj"]
-        self.traj = _check_traj(path, traj.shape[::-1], lambda: traj[list(TRAJ_COLUMNS), :].T)
-        self.tracks = self.file["tracks"]
-        if self.tracks.ndim != 2 or self.tracks.dtype != h5py.ref_dtype:
-            raise ConvertError(f"{path}: variable 'tracks' is not a cell array of datasets x vehicles")
-        self.n_datasets = self.tracks.shape[1]
+        try:
+            for key in ("traj", "tracks"):
+                if key not in self.file:
+                    raise ConvertError(f"{path}: no variable {key!r} (has {', '.join(sorted(self.file.keys()))})")
+            traj = self.file["traj"]
+            self.traj = _check_traj(path, traj.shape[::-1], lambda: traj[list(TRAJ_COLUMNS), :].T)
+            self.tracks = self.file["tracks"]
+            if self.tracks.ndim != 2 or self.tracks.dtype != h5py.ref_dtype:
+                raise ConvertError(f"{path}: variable 'tracks' is not a cell array of datasets x vehicles")
+            self.n_datasets = self.tracks.shape[1]
+        except BaseException:
+            self.file.close()
+            raise
 
     def dataset(self, index: int) -> Iterator[tuple[int, np.ndarray]]:
         for j, ref in enumerate(self.tracks[:, index]):
