@@ -24,9 +24,10 @@ from planners.fallback import brake_in_lane, report
 from planners.proposal import CATALOGUE, EgoState, Proposals, propose
 from planners.query import PredictionError, query
 from planners.refine import Refined, RefineError, TrajectoryRefiner
-from planners.scoring import CostModel, Scores, goal_lanes, road_inputs
+from planners.scoring import MODE_BUCKETS, CostModel, Scores, goal_lanes, road_inputs
 
 STAGES = ("scene", "propose", "refine", "predict", "score", "total")
+SINGLE_MODE_PREDICTORS = ("cv", "oracle")  # all probability in one mode: one compiled cost shape suffices
 
 
 @dataclass
@@ -65,7 +66,8 @@ class Planner:
         self.refiner = TrajectoryRefiner(self.config.refine, k)
         self.cost = CostModel(self.config.cost, k)
         if max_vehicles:
-            self.cost.warm_up(max_vehicles)
+            single_mode = getattr(predictor, "name", "") in SINGLE_MODE_PREDICTORS
+            self.cost.warm_up(max_vehicles, modes=(1,) if single_mode else MODE_BUCKETS)
         self._goal_lanes = goal_lanes(layout)
         self.fallbacks = 0
 
@@ -118,9 +120,9 @@ class Planner:
                prediction: Prediction) -> Scores:
         lane_y, offroad, route = road_inputs(self.layout, refined.position, proposals.target_lane, ego.length,
                                              self._goal_lanes)
-        values, n = self.cost.inputs(scene, refined.position, ego.velocity, ego.acceleration, prediction, lane_y,
-                                     offroad, route, self.desired_speed, self.config.proposal.speed_limit_mps)
-        return self.cost.evaluate(values, n, len(proposals))
+        values, shape = self.cost.inputs(scene, refined.position, ego.velocity, ego.acceleration, prediction, lane_y,
+                                         offroad, route, self.desired_speed, self.config.proposal.speed_limit_mps)
+        return self.cost.evaluate(values, shape, len(proposals))
 
     def _choose(self, decision: Decision) -> None:
         scores = decision.scores

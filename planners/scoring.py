@@ -44,6 +44,8 @@ COMFORT_BOUNDS = {"min_lon_acc": -4.05, "max_lon_acc": 2.40, "max_lat_acc": 4.89
 HORIZON_S = FUTURE_FRAMES * FRAME_DT
 FAR_M = 1e4  # padding rows sit this far away
 VEHICLE_BUCKET = 8  # vehicle counts are padded to a multiple of this (one compiled Function per size)
+MODE_BUCKETS = (1, 3, NUM_MODES)  # the most probable modes kept per vehicle, rounded up to one of these
+MODE_MIN_PROB = 1e-3  # modes less likely than this (for every candidate and vehicle) are left out
 
 
 @dataclass(frozen=True)
@@ -88,28 +90,28 @@ class _Compiled:
 
 
 class CostModel:
-    """Compiled cost and gradient Functions for ``max_candidates`` candidates, cached by vehicle count."""
+    """Compiled cost and gradient Functions for ``max_candidates`` candidates, cached by (vehicles, modes)."""
 
     def __init__(self, config: CostConfig, max_candidates: int):
         self.config = config
         self.max_candidates = max_candidates
-        self._compiled: dict[int, _Compiled] = {}
+        self._compiled: dict[tuple[int, int], _Compiled] = {}
 
-    def compiled(self, vehicles: int) -> _Compiled:
-        """The compiled cost for ``vehicles`` (padded to a multiple of VEHICLE_BUCKET), built on first use."""
-        n = max(VEHICLE_BUCKET, -(-vehicles // VEHICLE_BUCKET) * VEHICLE_BUCKET)
-        if n not in self._compiled:
-            self._compiled[n] = _Compiled(*self._build(n))
-        return self._compiled[n]
+    def compiled(self, shape: tuple[int, int]) -> _Compiled:
+        """The compiled cost for (padded vehicles, modes), built on first use."""
+        if shape not in self._compiled:
+            self._compiled[shape] = _Compiled(*self._build(*shape))
+        return self._compiled[shape]
 
-    def warm_up(self, max_vehicles: int) -> None:
-        """Compile the cost for every padded vehicle count up to ``max_vehicles``."""
-        for vehicles in range(VEHICLE_BUCKET, max_vehicles + VEHICLE_BUCKET, VEHICLE_BUCKET):
-            self.compiled(vehicles)
+    def warm_up(self, max_vehicles: int, modes: tuple[int, ...] = MODE_BUCKETS) -> None:
+        """Compile the cost now for every padded vehicle count up to ``max_vehicles`` and each mode count."""
+        for n in range(VEHICLE_BUCKET, padded(max_vehicles) + 1, VEHICLE_BUCKET):
+            for m in modes:
+                self.compiled((n, m))
 
-    def _build(self, n: int) -> tuple[ca.Function, ca.Function]:
+    def _build(self, n: int, m: int) -> tuple[ca.Function, ca.Function]:
         c, w = self.config, self.config.weights
-        k, f, m = self.max_candidates, FUTURE_FRAMES, NUM_MODES
+        k, f = self.max_candidates, FUTURE_FRAMES
         rows = k * n * m
         X, Y, LANE_Y, OFFROAD = (ca.MX.sym(s, k, f) for s in ("x", "y", "lane_y", "offroad"))
         MX, MY, SX, SY, VO = (ca.MX.sym(s, rows, f) for s in ("mean_x", "mean_y", "sigma_x", "sigma_y", "vel_x"))
@@ -184,18 +186,20 @@ class CostModel:
 
     def inputs(self, scene: Scene, positions: np.ndarray, velocity0: np.ndarray, acceleration0: np.ndarray,
                prediction: Prediction, lane_y: np.ndarray, offroad: np.ndarray, route: np.ndarray,
-               desired_speed: float, speed_limit: float) -> tuple[list[np.ndarray], int]:
-        """Numeric inputs of the cost Functions, padded; returns them and the real candidate count.
+               desired_speed: float, speed_limit: float) -> tuple[list[np.ndarray], tuple[int, int]]:
+        """Numeric inputs of the cost Functions, padded; returns them and their (vehicles, modes) shape.
 
         ``positions`` (K, F, 2), ``lane_y`` (K, F) world; ``prediction`` relative to ``scene.origin``.
         """
-        kk, f, m = len(positions), FUTURE_FRAMES, NUM_MODES
+        kk, f = len(positions), FUTURE_FRAMES
         k = self.max_candidates
         if not 1 <= kk <= k:
             raise ValueError(f"the cost takes 1..{k} candidates, got {kk}")
         targets = prediction.targets
         nn = len(targets)
-        n = max(VEHICLE_BUCKET, -(-nn // VEHICLE_BUCKET) * VEHICLE_BUCKET)
+        n = padded(nn)
+        pm, pmean, psigma = top_modes(prediction)
+        m = pm.shape[-1]
 
         def pad_k(a, fill):
             return np.concatenate([a, np.full((k - kk, *a.shape[1:]), fill, a.dtype)]).astype(np.float64)
@@ -206,12 +210,12 @@ class CostModel:
         sigma = np.ones((k, n, m, f, 2))
         vel = np.zeros((k, n, m, f))
         weight = np.zeros((k, n, m))
-        mean[:kk, :nn], sigma[:kk, :nn] = prediction.mean, prediction.sigma
+        mean[:kk, :nn], sigma[:kk, :nn] = pmean, psigma
         now = scene.current[targets, :2]  # (N, 2)
         previous = np.concatenate([np.broadcast_to(now[None, :, None, None, 0], (kk, nn, m, 1)),
-                                   prediction.mean[..., :-1, 0]], axis=-1)
-        vel[:kk, :nn] = (prediction.mean[..., 0] - previous) / FRAME_DT
-        weight[:kk, :nn] = prediction.mode_prob
+                                   pmean[..., :-1, 0]], axis=-1)
+        vel[:kk, :nn] = (pmean[..., 0] - previous) / FRAME_DT
+        weight[:kk, :nn] = pm
         half_len = np.zeros((k, n, m))
         half_wid = np.zeros((k, n, m))
         half_len[:, :nn] = ((ego_len + scene.length[targets]) / 2)[None, :, None]
@@ -224,20 +228,39 @@ class CostModel:
                   weight.reshape(rows, 1), half_len.reshape(rows, 1), half_wid.reshape(rows, 1),
                   pad_k(lane_y - scene.origin[1], 0.0), pad_k(offroad, 0.0), pad_k(route[:, None], 0.0),
                   np.array([[desired_speed, speed_limit]])]
-        return values, n
+        return values, (n, m)
 
-    def evaluate(self, values: list[np.ndarray], n: int, count: int) -> Scores:
+    def evaluate(self, values: list[np.ndarray], shape: tuple[int, int], count: int) -> Scores:
         """Run the compiled cost on ``inputs()``'s values; keeps the first ``count`` candidates."""
-        total, terms, risk, min_ttc = self.compiled(n)(values)
+        total, terms, risk, min_ttc = self.compiled(shape)(values)
         ttc = min_ttc[:count, 0]
         weights = np.array([getattr(self.config.weights, t) for t in TERMS])
         return Scores(total[:count, 0], terms[:count], terms[:count] * weights, risk[:count, 0],
                       np.where(ttc >= 1e8, np.inf, ttc))
 
-    def gradient(self, values: list[np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
+    def gradient(self, values: list[np.ndarray], shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
         """d total / d x and d y of every candidate's positions, (K, F) each."""
-        gx, gy = self.compiled(n).gradient(*values)
+        gx, gy = self.compiled(shape).gradient(*values)
         return np.asarray(gx), np.asarray(gy)
+
+
+def padded(vehicles: int) -> int:
+    """The vehicle count a compiled cost is built for: a multiple of VEHICLE_BUCKET."""
+    return max(VEHICLE_BUCKET, -(-vehicles // VEHICLE_BUCKET) * VEHICLE_BUCKET)
+
+
+def top_modes(prediction: Prediction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Probabilities (K, N, m), means and sigmas (K, N, m, F, 2) of each vehicle's m most probable modes.
+
+    m is the most modes any candidate x vehicle holds above MODE_MIN_PROB, rounded up to MODE_BUCKETS.
+    """
+    prob = prediction.mode_prob
+    needed = int((prob >= MODE_MIN_PROB).sum(axis=-1).max()) if prob.size else 1
+    m = next(b for b in MODE_BUCKETS if b >= max(needed, 1))
+    order = np.argsort(-prob, axis=-1, kind="stable")[..., :m]
+    pick = order[..., None, None]
+    return (np.take_along_axis(prob, order, axis=-1), np.take_along_axis(prediction.mean, pick, axis=2),
+            np.take_along_axis(prediction.sigma, pick, axis=2))
 
 
 def road_inputs(layout: RoadLayout, positions: np.ndarray, target_lane: np.ndarray, ego_length: float,

@@ -64,9 +64,9 @@ def cost_of(model: CostModel, lateral_m: float, ahead_m: float, other_speed: flo
     sc = scene(ego_lane=1, ego_speed=20.0, others=[(1, ahead_m, other_speed)])
     positions = np.stack([EGO_X + 20.0 * FRAME_TIMES, np.full(FUTURE_FRAMES, 4.0)], axis=1)[None]
     pred = straight_prediction(1, lateral_m, ahead_m, other_speed)
-    values, n = model.inputs(sc, positions, np.array([20.0, 0.0]), np.zeros(2), pred,
+    values, shape = model.inputs(sc, positions, np.array([20.0, 0.0]), np.zeros(2), pred,
                              np.full((1, FUTURE_FRAMES), 4.0), np.zeros((1, FUTURE_FRAMES)), np.zeros(1), 20.0, 35.0)
-    return model, values, n
+    return model, values, shape
 
 
 @pytest.fixture(scope="module")
@@ -96,15 +96,15 @@ def test_ttc_term_sees_a_slower_car_ahead(model):
 
 
 def test_cost_gradient_matches_finite_differences(model):
-    _, values, n = cost_of(model, 2.5, 3.0, other_speed=21.0)
-    gx, gy = model.gradient(values, n)
+    _, values, shape = cost_of(model, 2.5, 3.0, other_speed=21.0)
+    gx, gy = model.gradient(values, shape)
     assert np.all(np.isfinite(gx)) and np.all(np.isfinite(gy)) and np.abs(gy).max() > 0
     step = 1e-5
 
     def total(axis, frame, delta):
         bumped = [v.copy() for v in values]
         bumped[axis][0, frame] += delta
-        return model.evaluate(bumped, n, count=1).total[0]
+        return model.evaluate(bumped, shape, count=1).total[0]
 
     for axis, grad in ((0, gx), (1, gy)):
         for frame in (0, 3, 12, 24):

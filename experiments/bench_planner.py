@@ -1,0 +1,87 @@
+"""Planning-cycle latency, broken down by stage, for K candidates x N surrounding vehicles.
+
+Scenes come from real highway episodes whose traffic window holds N vehicles;
+each cycle is timed stage by stage (scene extraction, candidate proposal,
+OSQP refinement, the batched prediction, the CasADi cost) and in total.
+
+    .venv/bin/python experiments/bench_planner.py                    # K = 9, 12 x N = 10, 20, 30, cv
+    .venv/bin/python experiments/bench_planner.py --k 9 --n 20 --predictor cit --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+import numpy as np
+
+from envs.episode import Episode
+from envs.scenarios import builtin
+from envs.scene import FRAME_DT
+from planners.config import PlannerConfig
+from planners.planner import STAGES, Planner
+from planners.registry import learned_predictor
+from citsim.predictors.base import ConstantVelocity
+
+
+def bench(k: int, n: int, predictor, cycles: int, seed: int) -> dict:
+    """Time ``cycles`` planning cycles with K candidates in highway traffic of N vehicles."""
+    scenario = builtin("highway").with_overrides(vehicles_count=n, vehicles_density=4.0, duration_s=1e4)
+    config = dataclasses.replace(PlannerConfig(), proposal=dataclasses.replace(PlannerConfig().proposal,
+                                                                                num_candidates=k))
+    episode = Episode(scenario, seed)
+    planner = Planner(f"bench-{k}", predictor, episode.world.layout, scenario.ego_target_speed_mps, config,
+                      max_vehicles=n)
+    episode.advance(3.0)  # a full history for everyone
+    timings = {stage: [] for stage in STAGES}
+    vehicles, candidates = [], []
+    for _ in range(cycles):
+        decision = planner.cycle(episode)
+        for stage in STAGES:
+            timings[stage].append(decision.timing_ms[stage])
+        vehicles.append(episode.scene.num_agents - 1)
+        candidates.append(len(decision.proposals))
+        episode.execute(decision.plan, planner.replan_period_s)
+        if episode.done:
+            break
+    return {
+        "k": k, "n": n, "predictor": predictor.name, "cycles": len(vehicles),
+        "mean_vehicles": round(float(np.mean(vehicles)), 1), "mean_candidates": round(float(np.mean(candidates)), 1),
+        "fallbacks": planner.fallbacks,
+        "ms": {stage: {"p50": round(float(np.percentile(v, 50)), 2), "p95": round(float(np.percentile(v, 95)), 2)}
+               for stage, v in timings.items()},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--k", type=int, nargs="+", default=[9, 12], help="candidate counts (default: 9 12)")
+    parser.add_argument("--n", type=int, nargs="+", default=[10, 20, 30], help="vehicle counts (default: 10 20 30)")
+    parser.add_argument("--predictor", default="cv", help="cv (default) or a learned one with shipped weights")
+    parser.add_argument("--cycles", type=int, default=60, help="planning cycles per configuration (default: 60)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    args = parser.parse_args(argv)
+    predictor = ConstantVelocity() if args.predictor == "cv" else learned_predictor(args.predictor)
+    results = []
+    for k in args.k:
+        for n in args.n:
+            results.append(bench(k, n, predictor, args.cycles, args.seed))
+            print(f"done K={k} N={n}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(results, indent=2))
+        return 0
+    header = "| K | N (mean seen) | " + " | ".join(f"{s} p50/p95 ms" for s in STAGES) + " |"
+    print(f"predictor: {predictor.name}; {args.cycles} cycles each, highway traffic\n")
+    print(header)
+    print("|" + "---|" * (2 + len(STAGES)))
+    for r in results:
+        cells = " | ".join(f"{r['ms'][s]['p50']:.1f} / {r['ms'][s]['p95']:.1f}" for s in STAGES)
+        print(f"| {r['k']} ({r['mean_candidates']:.0f} valid) | {r['n']} ({r['mean_vehicles']:.0f}) | {cells} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
