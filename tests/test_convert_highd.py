@@ -198,3 +198,20 @@ def test_recordings_are_read_and_written_one_after_the_other(tmp_path, monkeypat
     reads = [i for i, e in enumerate(log) if e != "w"]
     assert [log[i] for i in reads] == ["01", "02", "03"]
     assert all("w" in log[a:b] for a, b in zip(reads, reads[1:] + [len(log)]))  # each written before the next is read
+
+
+def _rewrite(path: Path, old: str, new: str) -> None:
+    path.write_text(path.read_text().replace(old, new, 1))
+
+
+def test_bad_meta_fields_are_named(tmp_path):
+    src = write_recording(tmp_path)
+    meta = tmp_path / "01_recordingMeta.csv"
+    _rewrite(meta, "\n1,25,", "\n1,fast,")
+    _refused(tmp_path, src, "01_recordingMeta.csv: row 2: field frameRate is not a number: 'fast'")
+    src = write_recording(tmp_path)
+    _rewrite(tmp_path / "01_recordingMeta.csv", "2.0000;", "2.0000;x;")
+    _refused(tmp_path, src, "field upperLaneMarkings is not a ';'-separated list of numbers")
+    src = write_recording(tmp_path)
+    _rewrite(tmp_path / "01_tracksMeta.csv", ",Car,2,", ",Car,3,")
+    _refused(tmp_path, src, "01_tracksMeta.csv: row 2: field drivingDirection must be 1 or 2, got '3'")
