@@ -201,3 +201,11 @@ def test_cli_json_summary_matches_the_files(tmp_path, capsys):
     for name, out in summary["outputs"].items():
         assert len(DatasetReader(out["path"])) == out["samples"] > 0
     assert summary["samples"] == sum(out["samples"] for out in summary["outputs"].values())
+
+
+def test_same_input_and_seed_give_identical_files(tmp_path):
+    src = write(tmp_path / "ngsim.txt", ngsim_rows())
+    for out in ("a", "b"):
+        convert("ngsim", [src], tmp_path / out, split=(0.5, 0.2, 0.3), seed=7, progress=False)
+    for name in ("train", "val", "test"):
+        assert (tmp_path / f"a_{name}.citsim").read_bytes() == (tmp_path / f"b_{name}.citsim").read_bytes()
