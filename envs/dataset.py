@@ -126,7 +126,7 @@ class DatasetWriter:
             data = joined[:n].astype(joined.dtype.newbyteorder("<"), copy=False).tobytes()
             self._file.write(data)
             digest.update(data)
-            self._pending[name] = [joined[n:]]
+            self._pending[name] = [joined[n:].copy()]  # a copy, so the flushed part can be freed
         self._pending_count -= n
         self._chunks.append({"offset": offset, "n_samples": n, "sha256": digest.hexdigest()})
 
