@@ -94,10 +94,10 @@ def test_rerun_resumes_and_reruns_a_torn_last_line(tmp_path):
 
 
 def test_a_failing_episode_is_reported_not_written(tmp_path, monkeypatch):
-    def boom(job, recording=None):
+    def boom(job):
         if job["seed"] == 4:
             raise RuntimeError("planner exploded")
-        return real(job, recording)
+        return real(job)
 
     real = execute.run_job
     monkeypatch.setattr(execute, "run_job", boom)
@@ -121,3 +121,13 @@ def test_cli_runs_a_tiny_suite_and_prints_json(tmp_path, capsys):
     assert (group["scenario"], group["traffic"], group["planner"], group["episodes"]) == ("merge", "replay", "idm", 1)
     assert group["metrics"]["score"]["mean"] == lines(tmp_path)[0]["score"]
     assert (tmp_path / "report.html").is_file() and (tmp_path / "report.md").is_file()
+
+
+def test_the_worst_episode_is_recorded_and_reproduced(tmp_path):
+    assert cli(["bench", "--scenarios", "merge", "--planners", "idm", "--episodes", "2", "--workers", "1",
+                "--out", str(tmp_path)]) == 0
+    index = json.loads((tmp_path / "recordings" / "index.json").read_text())
+    worst = min(lines(tmp_path), key=lambda r: r["score"])
+    assert index["idm"]["key"] == worst["key"] and index["idm"]["reproduced"] is True
+    assert (tmp_path / "recordings" / index["idm"]["file"]).stat().st_size > 0
+    assert f'href="recordings/{index["idm"]["file"]}"' in (tmp_path / "report.html").read_text()

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from citsim.bench.execute import TIMING_KEYS, run_job, run_jobs
+from citsim.bench.execute import TIMING_KEYS, run_jobs
 from citsim.bench.results import ResultsFile
 from citsim.bench.suite import Suite, suite_to_json
 from citsim.bench.tables import rescore_against_oracle
@@ -89,7 +89,7 @@ def worst_per_planner(rows: list[dict]) -> dict[str, dict]:
 
 
 def record_worst(suite: Suite, rows: list[dict], out: Path, log=sys.stderr) -> dict[str, dict]:
-    """Re-run each planner's worst episode with a Rerun recording; returns and saves the index.
+    """Re-run each planner's worst episode with a Rerun recording (in parallel); returns and saves the index.
 
     A recording already made for the same episode is kept. ``reproduced``
     says whether the re-run gave the same metrics (timing aside).
@@ -100,18 +100,21 @@ def record_worst(suite: Suite, rows: list[dict], out: Path, log=sys.stderr) -> d
     index = json.loads(index_path.read_text()) if index_path.is_file() else {}
     jobs = {job["key"]: job for job in suite.jobs()}
     raw = {r["key"]: r for r in rows}
+    todo = []
     for planner, row in worst_per_planner(rows).items():
-        name = row["key"].replace("/", "_").replace("@", "_") + ".rrd"
         entry = index.get(planner)
-        if entry and entry["key"] == row["key"] and (folder / entry["file"]).is_file():
+        if entry and entry["key"] == row["key"] and entry.get("file") and (folder / entry["file"]).is_file():
             continue
+        name = row["key"].replace("/", "_").replace("@", "_") + ".rrd"
+        index[planner] = {"key": row["key"], "file": name, "score": row["score"]}
+        todo.append({**jobs[row["key"]], "recording": str(folder / name)})
         print(f"recording the worst {planner} episode ({row['key']}, score {row['score']:.3f})", file=log)
-        try:
-            again = run_job(jobs[row["key"]], recording=folder / name)
-        except Exception as err:  # the report says there is no recording and why
-            index[planner] = {"key": row["key"], "file": None, "error": f"{type(err).__name__}: {err}"}
-            continue
-        index[planner] = {"key": row["key"], "file": name, "score": row["score"],
-                          "reproduced": comparable(raw[row["key"]]) == comparable(again)}
+    planner_of = {job["key"]: job["planner"] for job in todo}
+    for key, again, error in run_jobs(todo, suite.workers, suite.executor, suite.ray_address):
+        entry = index[planner_of[key]]
+        if again is None:  # the report says there is no recording and why
+            entry.update(file=None, error=error.strip().splitlines()[-1])
+        else:
+            entry["reproduced"] = comparable(raw[key]) == comparable(again)
     write_json_atomic(index_path, index)
     return index

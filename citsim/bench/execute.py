@@ -27,12 +27,16 @@ def scenario_of(job: dict) -> Scenario:
     return Scenario(**table)
 
 
-def run_job(job: dict, recording: Path | None = None) -> dict:
-    """Simulate one episode and return its results row (metrics of citsim.metrics plus the job's identity)."""
+def run_job(job: dict) -> dict:
+    """Simulate one episode and return its results row (metrics of citsim.metrics plus the job's identity).
+
+    A job with a ``recording`` path also writes the episode's Rerun recording there.
+    """
     from citsim.metrics import episode_metrics
     from citsim.runner import simulate
 
     start = time.perf_counter()
+    recording = Path(job["recording"]) if job.get("recording") else None
     episode, stats = simulate(scenario_of(job), job["planner"], job["seed"], recording=recording,
                               traffic=job["traffic"])
     metrics = episode_metrics(episode, stats)

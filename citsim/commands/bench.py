@@ -64,7 +64,11 @@ def main(args: argparse.Namespace) -> int:
     from citsim.bench.report import write_report
     from citsim.bench.suite import suite_to_json
 
+    from planners.registry import check_planner
+
     suite = build_suite(args)
+    for planner in suite.planners:
+        check_planner(planner)  # a learned planner without weights fails here, naming what is missing
     out = args.out or Path("runs") / "bench" / suite.name
     log = sys.stderr if args.json else sys.stdout
     print(f"{suite.name}: {len(suite.jobs())} episodes ({len(suite.scenarios)} scenarios x {len(suite.traffic)} "
