@@ -51,7 +51,8 @@ def blueprint() -> rrb.Blueprint:
                               visual_bounds=rrb.VisualBounds2D(x_range=[-60.0, 140.0], y_range=[-8.0, 24.0])),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="ego and planner", origin="/metrics"),
-                rrb.BarChartView(name="candidate cost", origin="/costs/total"),
+                rrb.Tabs(rrb.BarChartView(name="candidate cost", origin="/costs/total"),
+                         *[rrb.BarChartView(name=term, origin=f"/costs/terms/{term}") for term in TERMS]),
                 rrb.TextLogView(name="decisions", origin="/planner"),
             ),
             column_shares=[3, 2],

@@ -6,6 +6,7 @@ OSQP refinement, the batched prediction, the CasADi cost) and in total.
 
     .venv/bin/python experiments/bench_planner.py                    # K = 9, 12 x N = 10, 20, 30, cv
     .venv/bin/python experiments/bench_planner.py --k 9 --n 20 --predictor cit --json
+    .venv/bin/python experiments/bench_planner.py --k 9 --n 20 --predictor cit --untrained   # timing only
 """
 
 from __future__ import annotations
@@ -55,16 +56,33 @@ def bench(k: int, n: int, predictor, cycles: int, seed: int) -> dict:
     }
 
 
+def make_predictor(name: str, untrained: bool):
+    if name == "cv":
+        return ConstantVelocity()
+    if not untrained:
+        return learned_predictor(name)
+    import torch
+
+    from citsim.models.network import ConditionalNet
+    from citsim.models.specs import model_spec
+    from citsim.predictors.neural import NeuralPredictor
+
+    torch.manual_seed(0)
+    return NeuralPredictor(f"{name} (untrained)", ConditionalNet(model_spec(name)))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--k", type=int, nargs="+", default=[9, 12], help="candidate counts (default: 9 12)")
     parser.add_argument("--n", type=int, nargs="+", default=[10, 20, 30], help="vehicle counts (default: 10 20 30)")
     parser.add_argument("--predictor", default="cv", help="cv (default) or a learned one with shipped weights")
+    parser.add_argument("--untrained", action="store_true",
+                        help="a randomly initialised network of that architecture (timing only, no weights needed)")
     parser.add_argument("--cycles", type=int, default=60, help="planning cycles per configuration (default: 60)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args(argv)
-    predictor = ConstantVelocity() if args.predictor == "cv" else learned_predictor(args.predictor)
+    predictor = make_predictor(args.predictor, args.untrained)
     results = []
     for k in args.k:
         for n in args.n:
