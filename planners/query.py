@@ -3,7 +3,8 @@
 The predictor answers for the vehicles inside its area (the same area the
 training samples use: ahead/behind of the ego and lanes to either side,
 with a full history); every other vehicle of the Scene gets a
-constant-velocity forecast, so it still counts in the cost. Both answers
+constant-velocity forecast, so it still counts in the cost. Constant
+velocity itself and privileged predictors (the oracle) answer for all. Both answers
 are merged into one ``Prediction`` whose targets are all non-ego agents.
 """
 
@@ -33,6 +34,11 @@ def in_predictor_area(scene: Scene) -> np.ndarray:
     return inside
 
 
+def answers_everyone(predictor: Predictor) -> bool:
+    """Constant velocity and privileged predictors (``whole_scene = True``) have no area."""
+    return type(predictor) is ConstantVelocity or bool(getattr(predictor, "whole_scene", False))
+
+
 def _concat(parts: list[Prediction]) -> Prediction:
     """One Prediction of several, targets in ascending order."""
     targets = np.concatenate([p.targets for p in parts])
@@ -49,7 +55,7 @@ def query(predictor: Predictor, scene: Scene, trajectories: np.ndarray) -> Predi
     plans = rough_from_dense(trajectories) - scene.origin
     targets = np.arange(1, scene.num_agents)
     try:
-        if isinstance(predictor, ConstantVelocity) or not len(targets):
+        if answers_everyone(predictor) or not len(targets):
             prediction = predictor.predict(scene, plans, targets)
         else:
             inside = in_predictor_area(scene)[targets]

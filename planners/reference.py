@@ -25,6 +25,7 @@ class OracleResponses:
 
     name = "oracle"
     conditional = True
+    whole_scene = True  # privileged: it knows every vehicle, not only those in a learned predictor's area
 
     def __init__(self, episode, sigma_m: float = ORACLE_SIGMA_M):
         self.episode = episode

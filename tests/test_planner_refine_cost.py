@@ -110,3 +110,13 @@ def test_cost_gradient_matches_finite_differences(model):
         for frame in (0, 3, 12, 24):
             numeric = (total(axis, frame, step) - total(axis, frame, -step)) / (2 * step)
             assert grad[0, frame] == pytest.approx(numeric, rel=0.02, abs=1e-4)
+
+
+def test_warm_start_from_the_previous_cycle_saves_iterations():
+    refiner = TrajectoryRefiner(RefineConfig(), max_candidates=3)
+    rough = np.stack([EGO_X + np.outer([18.0, 22.0, 26.0], PLAN_TIMES),
+                      np.tile(4.0 + 2.0 * np.minimum(PLAN_TIMES / 3, 1), (3, 1))], axis=-1)
+    start = (np.array([EGO_X, 4.0]), np.array([20.0, 0.0]), np.array([0.5, 0.0]))
+    cold = refiner.refine(rough, np.arange(3), *start, time_s=0.0).iterations
+    warm = refiner.refine(rough, np.arange(3), *start, time_s=0.0).iterations
+    assert warm < cold
