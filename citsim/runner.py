@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import json
 import os
 from pathlib import Path
@@ -17,15 +16,6 @@ from planners.registry import PLANNER_NAMES, build_planner, check_planner, ego_k
 from planners.scoring import COMFORT_BOUNDS
 
 PLANNERS = PLANNER_NAMES
-TRAFFIC_MODES = ("reactive",)  # more when Episode accepts a ``traffic`` argument
-
-
-def _episode(scenario: Scenario, seed: int, ego: str, traffic: str) -> Episode:
-    if "traffic" in inspect.signature(Episode).parameters:
-        return Episode(scenario, seed, ego=ego, traffic=traffic)
-    if traffic not in TRAFFIC_MODES:
-        raise ValueError(f"unknown traffic {traffic!r}; valid: {', '.join(TRAFFIC_MODES)}")
-    return Episode(scenario, seed, ego=ego)
 
 
 def simulate(scenario: Scenario, planner: str, seed: int, recording: Path | None = None,
@@ -40,7 +30,7 @@ def simulate(scenario: Scenario, planner: str, seed: int, recording: Path | None
     from citsim.recording import Recorder  # rerun is imported only when recording
 
     check_planner(planner)
-    episode = _episode(scenario, seed, ego_kind(planner), traffic)
+    episode = Episode(scenario, seed, ego=ego_kind(planner), traffic=traffic)
     agent = build_planner(planner, episode, config)
     stats: dict = {"latency_ms": [], "fallbacks": 0, "cycles": 0}
     if planner == "oracle":
