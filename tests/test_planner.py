@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from citsim.predictors.base import ConstantVelocity
-from envs.road import LANE_WIDTH
+from envs.road import LANE_WIDTH, build_road
+from envs.scenarios import builtin
 from planners.config import PlannerConfig, PlannerConfigError, load_planner_config
 from planners.planner import Planner
+from planners.proposal import CATALOGUE, propose
 from planners.registry import PLANNER_NAMES, PlannerError, check_planner
 from planner_scenes import EGO_X, highway_layout, scene
 
@@ -105,6 +109,26 @@ def test_lane_changes_are_only_proposed_into_existing_lanes(layout):
     decision = make_planner(layout).plan(scene(ego_lane=0, ego_speed=DESIRED))
     assert not any(label.startswith("left/") for label in decision.proposals.labels)
     assert any(label.startswith("right/") for label in decision.proposals.labels)
+
+
+def test_k_selects_the_first_catalogue_entries():
+    config = PlannerConfig().proposal
+    nine = propose(scene(ego_lane=1, ego_speed=DESIRED), highway_layout(), DESIRED,
+                   dataclasses.replace(config, num_candidates=9))
+    assert nine.labels == ["/".join(entry) for entry in CATALOGUE[:9]]
+    with pytest.raises(ValueError, match="num_candidates"):
+        propose(scene(ego_lane=1, ego_speed=DESIRED), highway_layout(), DESIRED,
+                dataclasses.replace(config, num_candidates=0))
+
+
+def test_no_lane_change_off_the_merge_ramp_before_it_meets_the_main_road():
+    merge = build_road(builtin("merge"), np.random.RandomState(0))
+    ramp = merge.main_lanes  # lane number of the ramp / acceleration lane
+    on_ramp = scene(ego_lane=ramp, ego_speed=20.0, ego_x=100.0, ego_y=float(merge.lane_centre_y(ramp, 100.0)))
+    assert not any(label.startswith("left/") for label in propose(on_ramp, merge, 25.0, PlannerConfig().proposal).labels)
+    alongside = scene(ego_lane=ramp, ego_speed=20.0, ego_x=240.0, ego_y=float(merge.lane_centre_y(ramp, 240.0)))
+    labels = propose(alongside, merge, 25.0, PlannerConfig().proposal).labels
+    assert any(label.startswith("left/") for label in labels) and not any(label.startswith("right/") for label in labels)
 
 
 def test_timing_covers_every_stage(layout):
