@@ -151,7 +151,9 @@ class Recorder:
                 self._log("metrics/risk", rr.Scalars(float(scores.risk[decision.chosen])))
                 chosen_path = refined.position[decision.chosen]
                 self._prediction(decision)
-        if chosen_path is None:
+        if chosen_path is None:  # the fallback: nothing of this cycle's candidates or predictions to show
+            for entity in ("world/plan/candidates", "world/prediction"):
+                self._log(entity, rr.Clear(recursive=True))
             chosen_path = np.vstack([episode.world.ego.position, decision.plan.waypoints])
         self._log("world/plan/chosen", rr.LineStrips2D([chosen_path], radii=0.35, colors=CHOSEN_COLOUR,
                                                        labels=decision.plan.label))

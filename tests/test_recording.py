@@ -63,3 +63,18 @@ def test_interrupted_episode_still_leaves_a_readable_recording(tmp_path, monkeyp
         simulate(short(10.0), "cv", 0, recording=path)
     assert rerun("rrd", "verify", str(path)).returncode == 0
     assert "world/plan/chosen" in rerun("rrd", "print", "--verbose", str(path)).stdout
+
+
+def test_fallback_cycles_are_recorded_as_warnings(tmp_path, monkeypatch):
+    import planners.planner as planner_module
+    from planners.query import PredictionError
+
+    def broken(predictor, scene, trajectories):
+        raise PredictionError("offline")
+
+    monkeypatch.setattr(planner_module, "query", broken)
+    path = tmp_path / "episode_0.rrd"
+    record = run_episode(short(1.2), "cv", 0, recording=path)
+    assert record["fallbacks"] == 2 and not record["collision"]
+    assert rerun("rrd", "verify", str(path)).returncode == 0
+    assert "fallback: offline" in rerun("rrd", "print", "-vvv", str(path)).stdout  # -vvv prints cell contents
