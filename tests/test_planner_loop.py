@@ -49,3 +49,10 @@ def test_cv_planner_merges_without_crashing_into_visible_cars(seed):
 def test_oracle_merges_and_reports_its_rollout_time():
     record = run_episode(short("merge", 6.0), "oracle", 0)
     assert not record["collision"] and record["oracle_ms"]["p50"] > 0
+
+
+def test_same_scenario_and_seed_drive_the_same_episode():
+    first, _ = simulate(short("exit", 2.4), "cv", 5)
+    second, _ = simulate(short("exit", 2.4), "cv", 5)
+    assert first.outcome() == second.outcome()
+    assert (first.log.arrays()["state"] == second.log.arrays()["state"]).all()
