@@ -34,10 +34,12 @@ def test_every_planner_meets_the_same_seeds():
 
 
 def test_shipped_suites_load():
-    for name in ("quick", "full"):
-        suite = load_suite(SUITES / f"{name}.toml")
-        assert suite.name == name and set(suite.traffic) == {"reactive", "replay"}
-        assert set(suite.planners) == {"cit", "pip", "cslstm", "cv", "idm", "oracle"}
+    quick, full = (load_suite(SUITES / f"{name}.toml") for name in ("quick", "full"))
+    assert set(full.planners) == {"cit", "pip", "cslstm", "cv", "idm", "oracle"}
+    assert set(quick.planners) == set(full.planners) - {"oracle"}
+    for suite in (quick, full):
+        assert set(suite.traffic) == {"reactive", "replay"} and set(suite.scenarios) == {"merge", "highway", "exit"}
+    assert set(quick.jobs()[i]["key"] for i in range(4)) < set(j["key"] for j in full.jobs())  # same seeds
 
 
 @pytest.mark.parametrize("text, message", [

@@ -32,10 +32,10 @@ def to_svg(fig) -> str:
     return re.sub(r"<metadata>.*?</metadata>", "", svg, flags=re.S)
 
 
-def _panels(n: int, width: float = 3.6, height: float = 2.8):
-    cols = min(n, 3)
+def _panels(n: int, width: float = 3.6, height: float = 2.8, max_cols: int = 3):
+    cols = min(n, max_cols)
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False, layout="constrained")
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     return fig, list(axes.flat[:n])
@@ -64,7 +64,7 @@ def rates(table: list[dict], planners: list[str], metrics: list[tuple[str, str]]
     colours = planner_colours(planners)
     groups = list(dict.fromkeys(f"{e['scenario']}/{e['traffic']}" for e in table))
     lookup = {(f"{e['scenario']}/{e['traffic']}", e["planner"]): e for e in table}
-    fig, axes = _panels(len(metrics), width=max(3.6, 0.5 * len(groups) * len(planners)))
+    fig, axes = _panels(len(metrics), width=min(11.0, max(4.0, 0.35 * len(groups) * len(planners))), max_cols=1)
     width = 0.8 / len(planners)
     for ax, (name, label) in zip(axes, metrics):
         for j, p in enumerate(planners):
@@ -82,8 +82,7 @@ def rates(table: list[dict], planners: list[str], metrics: list[tuple[str, str]]
         ax.set_xticks(range(len(groups)), groups, rotation=20)
         ax.set_ylim(0, 1.05)
         ax.set_title(label)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncols=len(labels), frameon=False, bbox_to_anchor=(0.5, 1.06))
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside upper center", ncols=len(planners), frameon=False)
     return to_svg(fig)
 
 
@@ -109,7 +108,7 @@ def latency(by_planner: dict[str, list[float]], planners: list[str]) -> str:
     """Per planner: the episodes' 95th-percentile planning-cycle latency, log scale."""
     colours = planner_colours(planners)
     names = [p for p in planners if by_planner.get(p)]
-    fig, ax = plt.subplots(figsize=(max(3.6, 0.9 * len(names) + 1.5), 2.8))
+    fig, ax = plt.subplots(figsize=(max(3.6, 0.9 * len(names) + 1.5), 2.8), layout="constrained")
     box = ax.boxplot([by_planner[p] for p in names], widths=0.5, showfliers=True, patch_artist=True,
                      medianprops={"color": "black"})
     for patch, p in zip(box["boxes"], names):

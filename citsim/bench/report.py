@@ -89,7 +89,8 @@ def write_report(out: Path, suite: dict, rows: list[dict], recordings: dict, com
     """Write report.md and report.html into ``out``; returns the group table (JSON-ready)."""
     out = Path(out)
     table = group_table(rows)
-    planners = list(dict.fromkeys(r["planner"] for r in rows))
+    present = {r["planner"] for r in rows}
+    planners = [p for p in suite["planners"] if p in present]  # the suite's order: stable colours
     sections = _sections(table)
     intro = (f"Suite **{suite['name']}**: {len(rows)} episodes; scenarios {', '.join(suite['scenarios'])}; "
              f"planners {', '.join(suite['planners'])}; seeds {suite['seed']}..{suite['seed'] + suite['episodes'] - 1}; "

@@ -14,6 +14,7 @@ from envs.scenarios import Scenario, load_scenario
 from planners.registry import PLANNER_NAMES
 
 EXECUTORS = ("local", "ray")
+HELD_OUT_SEED = 100000  # benchmark seeds start here, far from the seeds data collection uses (from 0)
 TRAFFIC_CHOICES = (*TRAFFIC_KINDS, "both")
 # Keys a suite file may set (all optional except scenarios and planners).
 SUITE_KEYS = ("name", "description", "scenarios", "planners", "episodes", "seed", "traffic", "workers", "executor",
@@ -30,7 +31,7 @@ class Suite:
     scenarios: tuple[str, ...]  # built-in names or scenario TOML files
     planners: tuple[str, ...]
     episodes: int = 10
-    seed: int = 0
+    seed: int = HELD_OUT_SEED
     traffic: tuple[str, ...] = ("reactive",)
     workers: int = 2
     executor: str = "local"

@@ -24,12 +24,14 @@ def register(parser: argparse.ArgumentParser) -> None:
                                             "(default: merge,highway,exit)")
     parser.add_argument("--planners", help="comma list of cit,pip,cslstm,cv,idm,oracle (default: cv,idm)")
     parser.add_argument("--episodes", type=int, help="episodes per scenario and traffic mode (default: 10)")
-    parser.add_argument("--seed", type=int, help="first seed; seeds seed..seed+episodes-1 (default: 0)")
+    parser.add_argument("--seed", type=int, help="first seed; seeds seed..seed+episodes-1 (default: 100000, "
+                                                 "held out from data collection's seeds)")
     parser.add_argument("--traffic", help="reactive, replay or both (default: reactive)")
     parser.add_argument("--out", type=Path, help="results folder (default: runs/bench/SUITE_NAME)")
     parser.add_argument("--workers", type=int, help="parallel episodes (default: 2)")
     parser.add_argument("--executor", choices=("local", "ray"), help="local process pool (default) or Ray")
-    parser.add_argument("--ray-address", help="Ray cluster address (e.g. ray://head:10001); implies --executor ray")
+    parser.add_argument("--ray-address", help="Ray cluster address (e.g. ray://head:10001; its nodes need citsim "
+                                              "installed); implies --executor ray")
     parser.add_argument("--no-recordings", action="store_true",
                         help="do not re-run the worst episodes with Rerun recordings")
     parser.add_argument("--json", action="store_true", help="print the per-group table as JSON on stdout")
