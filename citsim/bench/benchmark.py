@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +13,7 @@ from citsim.bench.execute import TIMING_KEYS, run_jobs
 from citsim.bench.results import ResultsFile
 from citsim.bench.suite import Suite, suite_to_json
 from citsim.bench.tables import rescore_against_oracle
+from citsim.runner import write_json_atomic
 
 RECORDINGS_DIR = "recordings"
 RECORDINGS_INDEX = "index.json"
@@ -27,16 +27,6 @@ class BenchRun:
     failures: list[tuple[str, str]] = field(default_factory=list)  # (key, traceback)
     rejected: int = 0
     foreign: int = 0  # rows in the file from other suites, kept but not reported
-
-
-def write_json_atomic(path: Path, document) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as out:
-        json.dump(document, out, indent=2, sort_keys=True)
-        out.write("\n")
-        out.flush()
-        os.fsync(out.fileno())
-    os.replace(tmp, path)
 
 
 def run_suite(suite: Suite, out: Path, log=sys.stderr, progress: bool = True) -> BenchRun:
@@ -53,6 +43,8 @@ def run_suite(suite: Suite, out: Path, log=sys.stderr, progress: bool = True) ->
                        foreign=len(set(found.rows) - wanted))
         if run.resumed:
             print(f"resuming: {run.resumed} of {len(jobs)} episodes already in {results.path}", file=log)
+        if run.foreign:
+            print(f"{run.foreign} rows from other suites in {results.path} are kept but not reported", file=log)
         todo = [job for job in jobs if job["key"] not in rows]
         bar = tqdm(total=len(jobs), initial=run.resumed, unit="episode", desc=suite.name, file=log,
                    disable=not progress)
