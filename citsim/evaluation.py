@@ -65,7 +65,7 @@ class MetricSums:
         self.targets = 0
         self.samples = 0
         self.min_ade = self.min_fde = self.correct = 0.0
-        self.cf_rows: list[tuple] = []  # (group, branch, agent id, predicted (25, 2), true (25, 2))
+        self.cf_rows: list[tuple] = []  # ((source, group), branch, agent id, predicted (25, 2), true (25, 2))
 
     def update(self, out: dict[str, torch.Tensor], truth: Truth, meta: dict[str, np.ndarray]) -> None:
         mean, logp = out["mean"][0], out["mode_logp"][0]
@@ -84,7 +84,8 @@ class MetricSums:
         self.targets += len(best)
         cf = (meta["branch"] >= 0) & ~meta["branch_crashed"]
         for i in np.nonzero(cf)[0]:
-            self.cf_rows.append((int(meta["group"][i]), int(meta["branch"][i]), int(meta["agent_id"][i]),
+            self.cf_rows.append(((int(meta["source"][i]), int(meta["group"][i])), int(meta["branch"][i]),
+                                 int(meta["agent_id"][i]),
                                  best_mean[i].numpy(), truth.future[i].numpy()))
 
     def counterfactual(self) -> dict:
@@ -95,7 +96,7 @@ class MetricSums:
         err = np.linalg.norm(pred - true, axis=-1)
         out = {"cf_targets": len(self.cf_rows), "cf_reaction_ade_m": float(err.mean()),
                "cf_reaction_fde_m": float(err[:, -1].mean())}
-        by_target: dict[tuple[int, int], list[int]] = {}
+        by_target: dict[tuple, list[int]] = {}
         for i, (group, _, agent, _, _) in enumerate(self.cf_rows):
             by_target.setdefault((group, agent), []).append(i)
         pairs = np.array([p for rows in by_target.values() for p in itertools.combinations(rows, 2)], np.int64)
@@ -135,7 +136,7 @@ def evaluate(model: ConditionalNet | str, arrays: dict[str, np.ndarray], rough: 
             continue
         sample = idx[inp.target_scene.numpy()]
         meta = {"branch": arrays["branch"][sample], "branch_crashed": arrays["branch_crashed"][sample],
-                "group": arrays["group"][sample],
+                "group": arrays["group"][sample], "source": arrays.get("source", np.zeros(n, np.int64))[sample],
                 "agent_id": arrays["agent_id"][sample, inp.target_agent.numpy()]}
         sums.update(outputs(model, inp), truth, meta)
         sums.samples += len(idx)

@@ -101,12 +101,15 @@ def main() -> int:
     parser.add_argument("--models", nargs="+", default=MODELS)
     parser.add_argument("--ship", nargs="*", default=[], help="models whose weights to copy into citsim/weights/")
     parser.add_argument("--eval-only", action="store_true", help="evaluate existing runs, train nothing")
+    parser.add_argument("--plans", choices=("both", "rough", "full"), default="both",
+                        help="evaluate with the full ego future, the rough plan, or both (default)")
     args = parser.parse_args()
     collect()
     if not args.eval_only:
         for model in args.models:
             train(model)
-    results = [evaluate(m, rough) for m in ["cv", *args.models] for rough in (False, True)]
+    modes = {"both": (False, True), "rough": (True,), "full": (False,)}[args.plans]
+    results = [evaluate(m, rough) for m in ["cv", *args.models] for rough in modes]
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "predictors.json").write_text(json.dumps(results, indent=2) + "\n")
     table = markdown_table(results)

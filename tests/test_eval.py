@@ -86,3 +86,14 @@ def test_factual_only_loading_drops_branches(tmp_path):
         w.append(d)
     assert len(load_samples(path)["branch"]) == 2
     assert load_samples(path, branches=False)["branch"].tolist() == [-1]
+
+
+def test_branches_of_different_files_are_not_paired(tmp_path):
+    paths = []
+    for i, offset in enumerate((3.0, 1.0)):  # same group ids in both files (another scenario, same seeds)
+        paths.append(tmp_path / f"cf{i}.citsim")
+        with DatasetWriter(paths[-1], sample_fields(4)) as w:
+            w.append(two_branches(offset))
+    r = evaluate("cv", load_samples(paths), rough=False)
+    assert r["cf_pairs"] == 2
+    assert r["cf_true_difference_m"] == pytest.approx(2.0, rel=1e-5)

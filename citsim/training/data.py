@@ -24,7 +24,8 @@ class Truth:
 def load_samples(paths, branches: bool = True) -> dict[str, np.ndarray]:
     """Samples of one or more ``.citsim`` files whose ego future is complete and that have a target.
 
-    ``branches=False`` keeps the factual samples only (``branch == -1``).
+    ``branches=False`` keeps the factual samples only (``branch == -1``). An extra field ``source``
+    (index of the file) tells samples of different files apart: group ids are unique within a file only.
     """
     paths = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
     parts = [DatasetReader(p).read_all() for p in paths]
@@ -33,6 +34,7 @@ def load_samples(paths, branches: bool = True) -> dict[str, np.ndarray]:
         if set(part) != names:
             raise ValueError(f"{p}: fields differ from {paths[0]}")
     arrays = {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
+    arrays["source"] = np.concatenate([np.full(len(part["origin"]), i, np.int64) for i, part in enumerate(parts)])
     usable = arrays["future_mask"][:, 0].all(1) & (arrays["is_target"] & arrays["agent_mask"]).any(1)
     if not branches:
         usable &= arrays["branch"] < 0
