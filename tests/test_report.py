@@ -71,6 +71,8 @@ def test_report_tables_figures_and_links(results_dir):
     assert not re.search(r"(src|href)=\"(https?:)?//", page) and "<script" not in page and "<link" not in page
     assert 'href="recordings/worst-idm.rrd"' in page
     json.dumps(table)  # the --json output
+    write_report(results_dir, suite_to_json(SUITE), rows, {}, "c", failed=["merge@x/reactive/cv/3"])
+    assert "1 episode(s) failed and are missing" in (results_dir / "report.md").read_text()
 
 
 def test_the_same_results_give_the_same_report(results_dir, tmp_path):

@@ -85,8 +85,12 @@ td:first-child,th:first-child{text-align:left}figure{margin:1em 0}figcaption{fon
 code{background:#f4f4f4;padding:1px 4px}"""
 
 
-def write_report(out: Path, suite: dict, rows: list[dict], recordings: dict, command: str) -> list[dict]:
-    """Write report.md and report.html into ``out``; returns the group table (JSON-ready)."""
+def write_report(out: Path, suite: dict, rows: list[dict], recordings: dict, command: str,
+                 failed: list[str] = ()) -> list[dict]:
+    """Write report.md and report.html into ``out``; returns the group table (JSON-ready).
+
+    ``failed`` names the episodes that raised: the report says they are missing.
+    """
     out = Path(out)
     table = group_table(rows)
     present = {r["planner"] for r in rows}
@@ -98,6 +102,9 @@ def write_report(out: Path, suite: dict, rows: list[dict], recordings: dict, com
              f"(Wilson for rates, Student t for means). Metric definitions: {METRICS_DOC}. "
              f"Progress is relative to the oracle on the same seed where the oracle ran, else to driving at the "
              f"desired speed.")
+    if failed:
+        intro += (f" {len(failed)} episode(s) failed and are missing (the same command runs them again): "
+                  f"{', '.join(failed)}.")
     md = [f"# citsim benchmark: {suite['name']}", "", intro, "", f"Command: `{command}`", ""]
     body = [f"<h1>citsim benchmark: {html.escape(suite['name'])}</h1>",
             f"<p>{html.escape(intro).replace('**', '')}</p>", f"<p>Command: <code>{html.escape(command)}</code></p>"]

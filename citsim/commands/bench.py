@@ -79,7 +79,8 @@ def main(args: argparse.Namespace) -> int:
     run = run_suite(suite, out, log=sys.stderr)
     recordings = record_worst(suite, run.rows, out, log=sys.stderr) if suite.record_worst and run.rows else {}
     command = shlex.join(["citsim", "bench", *sys.argv[2:]]) if len(sys.argv) > 1 else "citsim bench"
-    table = write_report(out, suite_to_json(suite), run.rows, recordings, command) if run.rows else []
+    failed = [key for key, _ in run.failures]
+    table = write_report(out, suite_to_json(suite), run.rows, recordings, command, failed) if run.rows else []
     for entry in table:
         m = entry["metrics"]
         print(f"{entry['scenario']:>10s}/{entry['traffic']:<8s} {entry['planner']:>7s}  n={entry['episodes']:<3d} "
@@ -88,6 +89,6 @@ def main(args: argparse.Namespace) -> int:
     print(f"{run.ran} episodes run, {run.resumed} resumed, {len(run.failures)} failed; "
           f"report: {out / 'report.md'}, {out / 'report.html'}", file=log)
     if args.json:
-        print(json.dumps({"suite": suite_to_json(suite), "groups": table, "failed": [k for k, _ in run.failures]},
+        print(json.dumps({"suite": suite_to_json(suite), "groups": table, "failed": failed},
                          indent=2, sort_keys=True))
     return 1 if run.failures else 0
