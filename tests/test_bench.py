@@ -133,3 +133,9 @@ def test_the_worst_episode_is_recorded_and_reproduced(tmp_path):
     assert index["idm"]["key"] == worst["key"] and index["idm"]["reproduced"] is True
     assert (tmp_path / "recordings" / index["idm"]["file"]).stat().st_size > 0
     assert f'href="recordings/{index["idm"]["file"]}"' in (tmp_path / "report.html").read_text()
+
+
+def test_ray_missing_gives_a_clear_error(monkeypatch):
+    monkeypatch.setitem(__import__("sys").modules, "ray", None)  # as if Ray were not installed
+    with pytest.raises(ValueError, match=r"pip install 'citsim\[ray\]'"):
+        next(execute.run_jobs(tiny().jobs(), executor="ray"))
