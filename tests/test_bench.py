@@ -1,6 +1,8 @@
 """citsim bench: suites, the results file, resuming, failures (idm episodes, so no planner weights needed)."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -131,11 +133,17 @@ def test_the_worst_episode_is_recorded_and_reproduced(tmp_path):
     index = json.loads((tmp_path / "recordings" / "index.json").read_text())
     worst = min(lines(tmp_path), key=lambda r: r["score"])
     assert index["idm"]["key"] == worst["key"] and index["idm"]["reproduced"] is True
-    assert (tmp_path / "recordings" / index["idm"]["file"]).stat().st_size > 0
+    recording = tmp_path / "recordings" / index["idm"]["file"]
+    rerun = Path(sys.executable).with_name("rerun")
+    if rerun.exists():
+        subprocess.run([str(rerun), "rrd", "verify", str(recording)], check=True, stdin=subprocess.DEVNULL,
+                       capture_output=True, timeout=60)
+    else:
+        assert recording.stat().st_size > 0
     assert f'href="recordings/{index["idm"]["file"]}"' in (tmp_path / "report.html").read_text()
 
 
 def test_ray_missing_gives_a_clear_error(monkeypatch):
-    monkeypatch.setitem(__import__("sys").modules, "ray", None)  # as if Ray were not installed
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
     with pytest.raises(ValueError, match=r"pip install 'citsim\[ray\]'"):
         next(execute.run_jobs(tiny().jobs(), executor="ray"))
