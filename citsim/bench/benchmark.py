@@ -45,7 +45,8 @@ def run_suite(suite: Suite, out: Path, log=sys.stderr, progress: bool = True) ->
             print(f"resuming: {run.resumed} of {len(jobs)} episodes already in {results.path}", file=log)
         if run.foreign:
             print(f"{run.foreign} rows from other suites in {results.path} are kept but not reported", file=log)
-        todo = [job for job in jobs if job["key"] not in rows]
+        # the oracle's episodes take far longer than the others': start them first so none is left to run alone
+        todo = sorted((job for job in jobs if job["key"] not in rows), key=lambda job: job["planner"] != "oracle")
         bar = tqdm(total=len(jobs), initial=run.resumed, unit="episode", desc=suite.name, file=log,
                    disable=not progress)
         try:
