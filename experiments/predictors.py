@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -89,10 +90,10 @@ def ship(model: str, results: list[dict]) -> None:
     (dest / "eval.json").write_text(json.dumps(mine, indent=2) + "\n")
     config = json.loads((run / "config.json").read_text())
     seeds = {"train": config["data"]["train"], "val": config["data"]["val"],
-             "test": [{"path": str(Path(p).relative_to(ROOT)), "seed": SPLITS["test"]} for p in files("test")]}
+             "test": [{"path": os.path.relpath(p, ROOT), "first_seed": SPLITS["test"]} for p in files("test")]}
     for split in ("train", "val"):
         for record in seeds[split]:
-            record["path"] = str(Path(record["path"]).relative_to(ROOT))
+            record["path"] = os.path.relpath(Path(record["path"]).resolve(), ROOT)
     (dest / "data.json").write_text(json.dumps(seeds, indent=2) + "\n")
 
 
