@@ -98,7 +98,7 @@ class Planner:
         decision = Decision(plan=self._fallback_plan(ego), proposals=proposals, origin=scene.origin, timing_ms=timing)
         try:
             decision.refined = self.refiner.refine(proposals.rough, proposals.keys, ego.position, ego.velocity,
-                                                   ego.acceleration, scene.time_s)
+                                                   ego.acceleration, scene.time_s, self._lane_lines(proposals))
             lap("refine")
             decision.prediction = query(self.predictor, scene, decision.refined.position)
             lap("predict")
@@ -136,6 +136,15 @@ class Planner:
         key = decision.proposals.keys[k]
         waypoints = rough_from_dense(decision.refined.position[k])
         decision.plan = Plan(waypoints, PLAN_TIMES, label="/".join(CATALOGUE[key]))
+
+    def _lane_lines(self, proposals: Proposals):
+        """Each candidate's target-lane centre y as a function of world x (K, n), for the refinement."""
+        lanes = [int(lane) for lane in proposals.target_lane]
+
+        def line(xs: np.ndarray) -> np.ndarray:
+            return np.stack([self.layout.lane_centre_y(lane, x) for lane, x in zip(lanes, xs)])
+
+        return line
 
     def _fallback_plan(self, ego: EgoState) -> Plan:
         return brake_in_lane(ego, self.layout, self.config.proposal.recentre_s)

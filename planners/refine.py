@@ -1,7 +1,8 @@
 """OSQP refinement: each rough plan becomes a smooth, dynamically feasible 25-frame trajectory.
 
-Along the (straight) road the motion separates into a longitudinal (x)
-and a lateral (y) profile. For each candidate and axis the decision
+Along the road the motion separates into a longitudinal (x) and a lateral
+profile, the latter relative to each candidate's lane-centre line (so a
+curved lane such as the exit ramp needs no lateral speed of its own). For each candidate and axis the decision
 variables are the 25 future positions relative to the ego's position now;
 speed, acceleration and jerk are their finite differences (with the
 current speed and acceleration as the known frame 0), so every bound is a
@@ -20,6 +21,7 @@ always a feasible point.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import osqp
@@ -94,49 +96,71 @@ class TrajectoryRefiner:
                            warm_starting=True)
         self._previous: dict[int, tuple[float, np.ndarray]] = {}  # key -> (time, absolute (2, n) solution)
 
-    def _bounds(self, v0: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """Lower/upper bounds (blocks, 3, n) on speed, acceleration, jerk, before the frame-0 offsets."""
-        c, n = self.config, FUTURE_FRAMES
-        lon = np.array([[0.0, max(c.max_speed_mps, v0[0])], [c.min_lon_acc, c.max_lon_acc],
-                        [-c.max_lon_jerk, c.max_lon_jerk]])
-        vy = max(c.max_lat_speed, abs(v0[1]))
-        lat = np.array([[-vy, vy], [-c.max_lat_acc, c.max_lat_acc], [-c.max_lat_jerk, c.max_lat_jerk]])
-        per_axis = np.stack([lon, lat])  # (2, 3, 2)
-        bounds = np.repeat(np.repeat(per_axis[:, None, :, None, :], count, axis=1), n, axis=3)  # (2, K, 3, n, 2)
-        bounds[:, :, 2, 0] = (-INF, INF)  # the first frame's jerk depends on a measured acceleration
-        bounds = bounds.reshape(self._blocks, 3, n, 2)
-        return bounds[..., 0], bounds[..., 1]
+    def _bounds(self, v0_lon: float, v0_lat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower/upper bounds (blocks, 3, n) on speed, acceleration, jerk, before the frame-0 offsets.
+
+        ``v0_lat`` (max_candidates,): each candidate's lateral speed now, relative to its reference line.
+        """
+        c, n, kmax = self.config, FUTURE_FRAMES, self.max_candidates
+        lower, upper = np.empty((2, kmax, 3)), np.empty((2, kmax, 3))
+        lower[0], upper[0] = (0.0, c.min_lon_acc, -c.max_lon_jerk), (max(c.max_speed_mps, v0_lon), c.max_lon_acc,
+                                                                      c.max_lon_jerk)
+        vy = np.maximum(c.max_lat_speed, np.abs(v0_lat))
+        lower[1] = np.stack([-vy, np.full(kmax, -c.max_lat_acc), np.full(kmax, -c.max_lat_jerk)], axis=1)
+        upper[1] = np.stack([vy, np.full(kmax, c.max_lat_acc), np.full(kmax, c.max_lat_jerk)], axis=1)
+        lower = np.repeat(lower.reshape(self._blocks, 3, 1), n, axis=2)
+        upper = np.repeat(upper.reshape(self._blocks, 3, 1), n, axis=2)
+        lower[:, 2, 0], upper[:, 2, 0] = -INF, INF  # the first frame's jerk depends on a measured acceleration
+        return lower, upper
 
     def refine(self, rough: np.ndarray, keys: np.ndarray, position: np.ndarray, velocity: np.ndarray,
-               acceleration: np.ndarray, time_s: float) -> Refined:
-        """Smooth trajectories for rough plans (K, 5, 2) from the ego's state (world frame)."""
+               acceleration: np.ndarray, time_s: float,
+               reference_line: Callable[[np.ndarray], np.ndarray] | None = None) -> Refined:
+        """Smooth trajectories for rough plans (K, 5, 2) from the ego's state (world frame).
+
+        ``reference_line`` maps world x (K, n + 1; column 0 = now) to each candidate's lane-centre y;
+        the lateral profile and its bounds are then relative to that line (so the ego may follow a
+        curved lane, e.g. the exit ramp). Without it, lateral means world y.
+        """
         k = len(rough)
         if not 1 <= k <= self.max_candidates:
             raise ValueError(f"refine takes 1..{self.max_candidates} plans, got {k}")
-        c, n, kmax = self.config, FUTURE_FRAMES, self.max_candidates
-        a0 = np.clip(acceleration, [c.min_lon_acc, -c.max_lat_acc], [c.max_lon_acc, c.max_lat_acc])
+        c, n, kmax, dt = self.config, FUTURE_FRAMES, self.max_candidates, FRAME_DT
         ref, _ = densify(rough, PLAN_TIMES, np.broadcast_to(position, (k, 2)), np.broadcast_to(velocity, (k, 2)),
                          FRAME_TIMES)
         ref = np.concatenate([ref, np.repeat(ref[:1], kmax - k, axis=0)]) - position  # pad with copies of plan 0
+        rise = np.zeros((kmax, n))  # each reference line's y since now
+        if reference_line is not None:
+            xs = position[0] + np.concatenate([np.zeros((k, 1)), ref[:k, :, 0]], axis=1)
+            line = np.asarray(reference_line(xs), dtype=np.float64)
+            rise[:k] = line[:, 1:] - line[:, :1]
+        ref[..., 1] -= rise
         r = ref.transpose(2, 0, 1).reshape(self._blocks, n)  # block b = axis * kmax + candidate
-        v0 = np.repeat(velocity, kmax)
-        ca, cj = initial_offsets(v0, np.repeat(a0, kmax))
+        v0_lat = velocity[1] - rise[:, 0] / dt
+        a0 = np.concatenate([np.full(kmax, acceleration[0]), acceleration[1] - (rise[:, 1] - 2 * rise[:, 0]) / dt ** 2])
+        a0 = np.clip(a0, np.repeat([c.min_lon_acc, -c.max_lat_acc], kmax), np.repeat([c.max_lon_acc, c.max_lat_acc],
+                                                                                      kmax))
+        v0 = np.concatenate([np.full(kmax, velocity[0]), v0_lat])
+        ca, cj = initial_offsets(v0, a0)
         track = np.repeat(np.stack(self._track), kmax, axis=0)
         acc_w = np.repeat(c.acc_weight, kmax)[:, None]
         jerk_w = np.repeat(c.jerk_weight, kmax)[:, None]
         q = -2.0 * track * r + 2.0 * acc_w * (ca @ self._da) + 2.0 * jerk_w * (cj @ self._dj)
-        lower, upper = self._bounds(velocity, kmax)
+        lower, upper = self._bounds(float(velocity[0]), v0_lat)
         offsets = np.stack([np.zeros_like(ca), ca, cj], axis=1)  # speeds have no frame-0 offset (z_0 = 0)
         self._solver.update(q=q.ravel(), l=(lower - offsets).ravel(), u=(upper - offsets).ravel())
-        self._solver.warm_start(x=self._warm_start(r, keys, position, time_s).ravel())
+        self._solver.warm_start(x=self._warm_start(r, rise, keys, position, time_s).ravel())
         result = self._solver.solve(raise_error=False)  # a failed solve is reported through its status
         if result.info.status not in ACCEPTED:
             raise RefineError(f"OSQP: {result.info.status} after {result.info.iter} iterations")
-        z = result.x.reshape(2, kmax, n)[:, :k].transpose(1, 2, 0)  # (K, n, 2) relative positions
+        z = result.x.reshape(2, kmax, n)[:, :k].transpose(1, 2, 0).copy()  # (K, n, 2) relative positions
+        z[..., 1] += rise[:k]
         self._remember(z + position, keys, time_s)
-        return self._derivatives(z, position, velocity, a0, int(result.info.iter))
+        a_start = np.clip(acceleration, [c.min_lon_acc, -c.max_lat_acc], [c.max_lon_acc, c.max_lat_acc])
+        return self._derivatives(z, position, velocity, a_start, int(result.info.iter))
 
-    def _warm_start(self, r: np.ndarray, keys: np.ndarray, position: np.ndarray, time_s: float) -> np.ndarray:
+    def _warm_start(self, r: np.ndarray, rise: np.ndarray, keys: np.ndarray, position: np.ndarray,
+                    time_s: float) -> np.ndarray:
         """The previous solution of each candidate, shifted to now; the reference where there is none."""
         x0 = r.reshape(2, self.max_candidates, FUTURE_FRAMES).copy()
         for i, key in enumerate(keys):
@@ -150,6 +174,7 @@ class TrajectoryRefiner:
             step = absolute[:, -1:] - absolute[:, -2:-1]
             extension = absolute[:, -1:] + step * np.arange(1, shift + 1)
             x0[:, i] = np.concatenate([tail, extension], axis=1) - position[:, None]
+            x0[1, i] -= rise[i]
         return x0
 
     def _remember(self, absolute: np.ndarray, keys: np.ndarray, time_s: float) -> None:

@@ -120,3 +120,22 @@ def test_warm_start_from_the_previous_cycle_saves_iterations():
     cold = refiner.refine(rough, np.arange(3), *start, time_s=0.0).iterations
     warm = refiner.refine(rough, np.arange(3), *start, time_s=0.0).iterations
     assert warm < cold
+
+
+def test_refinement_follows_a_curved_lane_with_lateral_bounds_relative_to_it():
+    from envs.road import build_road
+    from envs.scenarios import builtin
+
+    exit_road = build_road(builtin("exit"), np.random.RandomState(0))
+    lane = exit_road.main_lanes  # the exit lane, which curves away after x = 500 m
+    start = np.array([520.0, float(exit_road.lane_centre_y(lane, 520.0))])
+    xs = start[0] + 20.0 * PLAN_TIMES
+    rough = np.stack([xs, exit_road.lane_centre_y(lane, xs)], axis=1)[None]
+    heading_slope = (exit_road.lane_centre_y(lane, 520.5) - exit_road.lane_centre_y(lane, 519.5))
+    velocity = 20.0 * np.array([1.0, heading_slope]) / np.hypot(1.0, heading_slope)
+    out = TrajectoryRefiner(RefineConfig(), max_candidates=1).refine(
+        rough, np.arange(1), start, velocity, np.zeros(2), 0.0,
+        reference_line=lambda xs: np.stack([exit_road.lane_centre_y(lane, row) for row in xs]))
+    path = out.position[0]
+    assert np.abs(path[:, 1] - exit_road.lane_centre_y(lane, path[:, 0])).max() < 0.5
+    assert np.abs(out.velocity[0, :, 1]).max() > RefineConfig().max_lat_speed  # faster than a straight-road bound
