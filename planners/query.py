@@ -63,7 +63,7 @@ def query(predictor: Predictor, scene: Scene, trajectories: np.ndarray) -> Predi
             if (~inside).any():
                 parts.append(ConstantVelocity().predict(scene, plans, targets[~inside]))
             prediction = parts[0] if len(parts) == 1 else _concat(parts)
-    except (ValueError, RuntimeError, FloatingPointError) as err:
+    except Exception as err:  # any predictor failure falls back (Ctrl-C is no Exception and still stops)
         raise PredictionError(f"{getattr(predictor, 'name', type(predictor).__name__)}: {err}") from err
     if not (np.all(np.isfinite(prediction.mean)) and np.all(np.isfinite(prediction.sigma))
             and np.all(np.isfinite(prediction.mode_prob))):
