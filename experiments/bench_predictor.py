@@ -13,6 +13,7 @@ weights); the report says which.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -54,15 +55,19 @@ def main() -> int:
     parser.add_argument("--model", default="cit", choices=PREDICTORS)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="NetSpec overrides for an untrained network, e.g. frames_per_step=1 pool_rows=5")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    shipped = args.model == "cv" or (WEIGHTS_DIR / args.model).is_dir()
+    overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
+    shipped = not overrides and (args.model == "cv" or (WEIGHTS_DIR / args.model).is_dir())
     if shipped:
         predictor = load_predictor(args.model)
     else:
         torch.manual_seed(0)
-        predictor = NeuralPredictor(args.model, ConditionalNet(MODEL_SPECS[args.model]))
+        spec = dataclasses.replace(MODEL_SPECS[args.model], **overrides)
+        predictor = NeuralPredictor(args.model, ConditionalNet(spec))
     scene = bench_scene()
     plans = candidate_plans(scene)
     for _ in range(5):
@@ -72,14 +77,15 @@ def main() -> int:
         start = time.perf_counter()
         pred = predictor.predict(scene, plans)
         times.append(time.perf_counter() - start)
-    result = {"model": args.model, "weights": "shipped" if shipped else "untrained", "threads": args.threads,
+    result = {"model": args.model, "weights": "shipped" if shipped else "untrained", "overrides": overrides,
+              "threads": args.threads,
               "candidates": CANDIDATES, "vehicles": len(pred.targets), "repeats": args.repeats,
               "median_ms": 1000 * statistics.median(times), "p90_ms": 1000 * float(np.quantile(times, 0.9)),
               "min_ms": 1000 * min(times)}
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"{args.model} ({result['weights']} weights, {args.threads} thread(s)): {CANDIDATES} plans x "
+        print(f"{args.model} {overrides or ''} ({result['weights']} weights, {args.threads} thread(s)): {CANDIDATES} plans x "
               f"{result['vehicles']} vehicles, median {result['median_ms']:.1f} ms, p90 {result['p90_ms']:.1f} ms, "
               f"min {result['min_ms']:.1f} ms over {args.repeats} calls", file=sys.stdout)
     return 0
