@@ -8,7 +8,8 @@
   the sensitivity error: for each target seen in two branches of one branching state, the mean
   distance over frames between the predicted difference of its two responses and the true difference
   (``cf_true_difference_m`` is the size of the true difference, the error of a predictor that ignores
-  the plan is about that).
+  the plan is about that). The ``_reactive`` figures keep the pairs whose true responses differ by
+  more than ``REACTIVE_M`` at 5 s (most targets do not react to the ego at all).
 
 Each sample's own ego future is the plan (``rough=True``: passed through the 5 rough 1 Hz waypoints
 and densified, as the planner's plans are).
@@ -31,6 +32,7 @@ from citsim.training.data import Truth, make_batch
 from envs.plan import PLAN_TIMES, ROUGH_FRAME_INDEX
 
 HORIZONS_S = PLAN_TIMES.tolist()
+REACTIVE_M = 1.0  # pairs whose true responses differ by more than this at 5 s count as "reactive"
 
 
 def cv_outputs(inp: ModelInput) -> dict[str, torch.Tensor]:
@@ -103,9 +105,14 @@ class MetricSums:
         if len(pairs):
             d_pred = pred[pairs[:, 0]] - pred[pairs[:, 1]]
             d_true = true[pairs[:, 0]] - true[pairs[:, 1]]
-            out.update(cf_pairs=len(pairs),
-                       cf_sensitivity_error_m=float(np.linalg.norm(d_pred - d_true, axis=-1).mean()),
-                       cf_true_difference_m=float(np.linalg.norm(d_true, axis=-1).mean()))
+            error = np.linalg.norm(d_pred - d_true, axis=-1).mean(-1)
+            size = np.linalg.norm(d_true, axis=-1)
+            reactive = size[:, -1] > REACTIVE_M
+            out.update(cf_pairs=len(pairs), cf_sensitivity_error_m=float(error.mean()),
+                       cf_true_difference_m=float(size.mean()), cf_reactive_pairs=int(reactive.sum()))
+            if reactive.any():
+                out.update(cf_sensitivity_error_reactive_m=float(error[reactive].mean()),
+                           cf_true_difference_reactive_m=float(size[reactive].mean()))
         return out
 
     def result(self) -> dict:
@@ -153,10 +160,12 @@ def markdown_table(results: list[dict]) -> str:
         cells = " | ".join(f"{a:.2f}/{b:.2f}" for a, b in zip(r["rmse_m"], r["nll"]))
         lines.append(f"| {r['model']} | {r.get('plan', '')} | {cells} |")
     lines += ["", "| model | plan | minADE (m) | minFDE (m) | maneuver acc. | CF reaction ADE (m) "
-              "| CF sensitivity err. (m) | CF true diff. (m) |", "|" + "---|" * 8]
+              "| CF sensitivity err. (m) | CF true diff. (m) | CF sens. err., reactive (m) | CF true diff., reactive (m) |",
+              "|" + "---|" * 10]
     fmt = lambda r, k, f="{:.2f}": f.format(r[k]) if k in r else "-"  # noqa: E731
     for r in results:
         lines.append(f"| {r['model']} | {r.get('plan', '')} | {fmt(r, 'min_ade_m')} | {fmt(r, 'min_fde_m')} "
                      f"| {fmt(r, 'maneuver_accuracy', '{:.1%}')} | {fmt(r, 'cf_reaction_ade_m')} "
-                     f"| {fmt(r, 'cf_sensitivity_error_m')} | {fmt(r, 'cf_true_difference_m')} |")
+                     f"| {fmt(r, 'cf_sensitivity_error_m')} | {fmt(r, 'cf_true_difference_m')} "
+                     f"| {fmt(r, 'cf_sensitivity_error_reactive_m')} | {fmt(r, 'cf_true_difference_reactive_m')} |")
     return "\n".join(lines)

@@ -45,6 +45,8 @@ def test_constant_velocity_metrics_on_two_counterfactual_branches():
     # a marginal predictor predicts no difference: its sensitivity error is the true difference
     assert r["cf_true_difference_m"] == pytest.approx(3.0, rel=1e-5)
     assert r["cf_sensitivity_error_m"] == pytest.approx(3.0, rel=1e-5)
+    assert r["cf_reactive_pairs"] == 1 and r["cf_sensitivity_error_reactive_m"] == pytest.approx(3.0, rel=1e-5)
+    assert evaluate("cv", two_branches(0.5), rough=False)["cf_reactive_pairs"] == 0
 
 
 def test_crashed_branches_are_left_out_of_the_counterfactual_figures():
