@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from citsim.metrics import COMFORT_BOUNDS, comfort
 from envs.episode import Episode
 from envs.scenarios import Scenario
 from envs.scene import FRAME_DT
 from planners.config import PlannerConfig
 from planners.registry import PLANNER_NAMES, build_planner, check_planner, ego_kind
-from planners.scoring import COMFORT_BOUNDS
 
 PLANNERS = PLANNER_NAMES
 
@@ -74,21 +74,11 @@ def percentiles(values: list[float]) -> dict:
 
 
 def comfort_violations(episode: Episode) -> int:
-    """Frames where the ego's longitudinal/lateral acceleration or jerk exceeds nuPlan's comfort bounds."""
-    state = episode.log.arrays()["state"]
-    if len(state) < 3:
-        return 0
-    heading = state[:, 4]
-    velocity = state[:, 2:4]
-    acc = np.diff(velocity, axis=0) / FRAME_DT
-    along = np.stack([np.cos(heading[1:]), np.sin(heading[1:])], axis=1)
-    lon = np.sum(acc * along, axis=1)
-    lat = along[:, 0] * acc[:, 1] - along[:, 1] * acc[:, 0]
-    jerk = np.diff(lon) / FRAME_DT
-    b = COMFORT_BOUNDS
-    bad = (lon < b["min_lon_acc"]) | (lon > b["max_lon_acc"]) | (np.abs(lat) > b["max_lat_acc"])
-    bad[1:] |= np.abs(jerk) > b["max_lon_jerk"]
-    return int(bad.sum())
+    """How many of nuPlan's seven comfort bounds the ego's motion exceeded (``citsim.metrics.comfort``)."""
+    values = comfort(episode.log.arrays()["state"])
+    low = "lon_acc_min_mps2"
+    over = [key for key, bound in COMFORT_BOUNDS.items() if key != low and values[key] > bound]
+    return len(over) + int(values[low] < COMFORT_BOUNDS[low])
 
 
 def run_episode(scenario: Scenario, planner: str, seed: int, recording: Path | None = None,

@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
                              **summarise(records)})
     print(f"seeds: {' '.join(map(str, args.seeds))}\n")
     print("| scenario | planner | replan s | success | collision | progress m | speed m/s | min TTC s | "
-          "comfort viol./ep | fallbacks | latency p95 ms |")
+          "comfort bounds exceeded /ep | fallbacks | latency p95 ms |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         period = "default" if r["replan_period_s"] is None else f"{r['replan_period_s']:.1f}"
