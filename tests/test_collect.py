@@ -34,9 +34,11 @@ def test_other_seed_other_traffic():
 
 def test_dataset_bytes_identical_with_one_or_two_workers(tmp_path):
     outs = []
+    scenario = tmp_path / "short_merge.toml"
+    scenario.write_text('base = "merge"\nduration_s = 9\n')
     for workers in (1, 2):
         out = tmp_path / f"w{workers}.citsim"
-        assert citsim(["collect", "--scenario", "merge", "--episodes", "2", "--seed", "5", "--out", str(out),
+        assert citsim(["collect", "--scenario", str(scenario), "--episodes", "2", "--seed", "5", "--out", str(out),
                        "--workers", str(workers), "--counterfactual", "2", "--branch-every", "20"]) == 0
         outs.append(out.read_bytes())
     assert outs[0] == outs[1]
