@@ -21,7 +21,7 @@ from envs.scene import FRAME_DT, HISTORY_FRAMES, STATE_FIELDS, Scene
 from envs.world import Collision, World
 
 EXIT_LINGER_S = 2.0  # after taking the exit the episode ends this much later
-HIGHWAY_SPEED_SHARE = 0.8  # highway success: mean speed at least this share of the desired speed
+HIGHWAY_OVERTAKES = 3  # highway success: at least this many vehicles that started ahead end behind the ego
 FOLLOWER_RANGE_M = 40.0  # vehicles this close behind the ego count as its followers
 
 
@@ -57,7 +57,9 @@ class Episode:
         self.termination = ""
         self.goal_time_s: float | None = None
         self._exit_time: float | None = None
+        self._relative_x: dict[int, float] = {}  # last seen x - ego x of every vehicle ahead at the start
         self._log_frame()
+        self._relative_x = {int(i): float(x) for i, x in zip(*self._others_relative_x()) if x > 0}
 
     @property
     def time_s(self) -> float:
@@ -71,7 +73,20 @@ class Episode:
     def ego_collisions(self) -> list[Collision]:
         return [c for c in self.world.collisions if EGO_ID in c.ids]
 
+    def _others_relative_x(self) -> tuple[np.ndarray, np.ndarray]:
+        ids, states, _ = self.world.vehicle_states()
+        others = ids != EGO_ID
+        return ids[others], states[others, 0] - self.world.ego.position[0]
+
+    @property
+    def overtaken(self) -> int:
+        """Vehicles ahead of the ego at the start that were last seen behind it."""
+        return sum(dx < 0 for dx in self._relative_x.values())
+
     def _log_frame(self) -> None:
+        for vid, dx in zip(*self._others_relative_x()):
+            if int(vid) in self._relative_x:
+                self._relative_x[int(vid)] = float(dx)
         ids, states, lanes = self.world.vehicle_states()
         ego_row = int(np.flatnonzero(ids == EGO_ID)[0])
         others = np.flatnonzero(ids != EGO_ID)
@@ -159,7 +174,7 @@ class Episode:
         elif self.scenario.road == "exit":
             goal = self._exit_time is not None
         else:
-            goal = mean_speed >= HIGHWAY_SPEED_SHARE * self.scenario.ego_target_speed_mps
+            goal = self.overtaken >= HIGHWAY_OVERTAKES
         on_road = self.termination != "off_road"
         return {
             "scenario": self.scenario.name,
@@ -175,6 +190,7 @@ class Episode:
             "mean_speed_mps": round(mean_speed, 3),
             "min_ttc_s": round(float(log["min_ttc_s"].min()), 3) if np.isfinite(log["min_ttc_s"].min()) else None,
             "time_to_goal_s": self.goal_time_s,
+            "overtaken": self.overtaken,
         }
 
 
