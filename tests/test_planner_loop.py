@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
+
+import numpy as np
 import pytest
 
 from citsim.runner import run_episode, simulate
+from envs.episode import Episode
 from envs.scenarios import builtin
+from envs.scene import FRAME_DT
+from planners.config import PlannerConfig
+from planners.registry import build_planner
 
 
 def short(name: str, seconds: float):
@@ -56,3 +63,23 @@ def test_same_scenario_and_seed_drive_the_same_episode():
     second, _ = simulate(short("exit", 2.4), "cv", 5)
     assert first.outcome() == second.outcome()
     assert (first.log.arrays()["state"] == second.log.arrays()["state"]).all()
+
+
+def test_oracle_predicts_exactly_what_then_happens():
+    base = PlannerConfig()
+    config = dataclasses.replace(base, proposal=dataclasses.replace(base.proposal, num_candidates=3))
+    episode = Episode(builtin("merge"), 2)
+    episode.advance(2.0)
+    planner = build_planner("oracle", episode, config)
+    decision = planner.cycle(episode)
+    predicted = decision.prediction.mean[decision.chosen, :, 0] + decision.origin  # (N, F, 2) world
+    ids = episode.scene.ids[decision.prediction.targets]
+    episode.execute(decision.plan, FRAME_DT)
+    for frame in range(5):
+        if frame:
+            episode.advance(FRAME_DT)
+        now_ids, states, _ = episode.world.vehicle_states()
+        rows = {int(v): i for i, v in enumerate(now_ids)}
+        for n, vid in enumerate(ids):
+            if int(vid) in rows:
+                assert np.allclose(states[rows[int(vid)], :2], predicted[n, frame], atol=1e-4)
