@@ -77,7 +77,7 @@ class RoadLayout:
         if 0 <= lane < self.main_lanes:
             return self.x_min <= x <= self.x_max
         if lane == self.main_lanes and self.merge_lane_end_x is not None:
-            return x < self.merge_lane_end_x
+            return 0.0 <= x < self.merge_lane_end_x  # the ramp starts at x = 0
         if lane == self.main_lanes and self.exit_x is not None:
             return self.exit_x[0] <= x
         return False
