@@ -11,10 +11,16 @@ from citsim.predictors.base import NUM_MODES, Prediction, check_inputs, default_
 from envs.scene import FUTURE_FRAMES, Scene
 
 
+# One planning-cycle forward pass is small: a second thread buys nothing, and when the other core is
+# busy (bench workers, training) OpenMP's waiting turned a 48 ms CiT call into 940 ms here.
+INFERENCE_THREADS = 1
+
+
 class NeuralPredictor:
     """Wraps a ``ConditionalNet``: densifies the rough plans, predicts all K plans x N targets at once."""
 
     def __init__(self, name: str, net: ConditionalNet):
+        torch.set_num_threads(INFERENCE_THREADS)
         self.name = name
         self.net = net.eval()
         self.conditional = net.spec.conditional
