@@ -100,7 +100,8 @@ def ship(model: str, results: list[dict]) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--models", nargs="+", default=MODELS)
-    parser.add_argument("--ship", nargs="*", default=[], help="models whose weights to copy into citsim/weights/")
+    parser.add_argument("--ship", nargs="*", default=[], help="models whose weights to copy into citsim/weights/ "
+                        "(the shipped set: cit cit_v5 pip cslstm)")
     parser.add_argument("--eval-only", action="store_true", help="evaluate existing runs, train nothing")
     parser.add_argument("--plans", choices=("both", "rough", "full"), default="both",
                         help="evaluate with the full ego future, the rough plan, or both (default)")
