@@ -59,7 +59,6 @@ def main() -> int:
                         help="NetSpec overrides for an untrained network, e.g. frames_per_step=1 pool_rows=5")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
     shipped = not overrides and (args.model == "cv" or (WEIGHTS_DIR / args.model).is_dir())
     if shipped:
@@ -68,6 +67,7 @@ def main() -> int:
         torch.manual_seed(0)
         spec = dataclasses.replace(MODEL_SPECS[args.model], **overrides)
         predictor = NeuralPredictor(args.model, ConditionalNet(spec))
+    torch.set_num_threads(args.threads)  # after the predictor, which sets its own inference threads
     scene = bench_scene()
     plans = candidate_plans(scene)
     for _ in range(5):
