@@ -155,3 +155,14 @@ def test_predictions_are_deterministic(tmp_path):
     a = load_predictor("cit", folder).predict(scene, plans)
     b = load_predictor("cit", folder).predict(scene, plans)
     np.testing.assert_array_equal(a.mean, b.mean)
+
+
+@pytest.mark.parametrize("name", ["cit", "cit_v5", "pip", "cslstm"])
+def test_shipped_weights_load_and_predict(name):
+    d = synthetic_samples(1, seed=2)
+    scene = sample_scene(d, 0)
+    plans = np.arange(1, 6)[None, :, None] * np.array([[[25.0, 0.0]], [[20.0, 0.8]]])
+    pred = load_predictor(name).predict(scene, plans)
+    assert pred.mean.shape == (2, scene.num_agents - 1, 6, 25, 2)
+    assert np.all(np.isfinite(pred.mean)) and np.all(pred.sigma > 0)
+    np.testing.assert_allclose(pred.mode_prob.sum(-1), 1.0, rtol=1e-5)
