@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+from envs.tomlfile import read_toml
 
 BEHAVIOURS = ("idm", "aggressive", "defensive", "yielding")
 ROADS = ("merge", "highway", "exit")
@@ -140,13 +141,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     path = Path(name_or_path)
     if path.suffix != ".toml" and not path.exists():
         return builtin(name_or_path)
-    if not path.is_file():
-        raise ScenarioError(f"{path}: scenario file not found")
-    try:
-        table = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path}: not valid TOML ({err})") from None
-    return scenario_from_table(table, source=str(path))
+    return scenario_from_table(read_toml(path, ScenarioError, "scenario file"), source=str(path))
 
 
 def scenario_from_table(table: dict, source: str) -> Scenario:

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from envs.tomlfile import read_toml
 
 
 class PlannerConfigError(ValueError):
@@ -120,12 +121,7 @@ def load_planner_config(path: str | Path | None) -> PlannerConfig:
     if path is None:
         return PlannerConfig()
     path = Path(path)
-    if not path.is_file():
-        raise PlannerConfigError(f"{path}: planner config not found")
-    try:
-        table = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise PlannerConfigError(f"{path}: not valid TOML ({err})") from None
+    table = read_toml(path, PlannerConfigError, "planner config")
     config = _apply(str(path), PlannerConfig(), table)
     if config.replan_period_s <= 0 or config.oracle_replan_period_s <= 0:
         raise PlannerConfigError(f"{path}: replanning periods must be positive")

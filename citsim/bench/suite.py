@@ -5,12 +5,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from envs.replay import TRAFFIC_KINDS
 from envs.scenarios import Scenario, load_scenario
+from envs.tomlfile import read_toml
 from planners.registry import PLANNER_NAMES
 
 EXECUTORS = ("local", "ray")
@@ -121,12 +121,7 @@ def parse_names(value: str | list, key: str, source: str) -> tuple[str, ...]:
 def load_suite(path: Path) -> Suite:
     """A suite from a TOML file; scenario files in it are relative to the suite file's folder."""
     path = Path(path)
-    if not path.is_file():
-        raise SuiteError(f"{path}: suite file not found")
-    try:
-        table = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise SuiteError(f"{path}: not valid TOML ({err})") from None
+    table = read_toml(path, SuiteError, "suite file")
     unknown = sorted(set(table) - set(SUITE_KEYS))
     if unknown:
         raise SuiteError(f"{path}: unknown key(s) {unknown}; valid keys: {', '.join(SUITE_KEYS)}")

@@ -11,12 +11,12 @@
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from citsim.models.network import NetSpec
 from citsim.models.specs import model_spec
+from envs.tomlfile import read_toml
 
 
 class ConfigError(ValueError):
@@ -66,12 +66,7 @@ def _settings(path: Path, table: dict) -> TrainSettings:
 
 def load_config(path: str | Path) -> TrainConfig:
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such config file")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML ({err})") from None
+    doc = read_toml(path, ConfigError, "training config")
     unknown = sorted(set(doc) - {"model", "train"})
     if unknown:
         raise ConfigError(f"{path}: unknown table(s) {unknown}; valid: model, train")
