@@ -20,7 +20,6 @@ import numpy as np
 
 from envs.episode import Episode
 from envs.scenarios import builtin
-from envs.scene import FRAME_DT
 from planners.config import PlannerConfig
 from planners.planner import STAGES, Planner
 from planners.registry import learned_predictor
