@@ -18,11 +18,14 @@ import numpy as np
 from envs.dataset import DEFAULT_MAX_AGENTS, sample_fields
 from envs.ego import EGO_ID, TrackingEgo
 from envs.episode import Episode
-from envs.labels import maneuver_labels
+from envs.labels import LANE_CHANGE_WINDOW_S, maneuver_labels
 from envs.plan import PLAN_TIMES, Plan
 from envs.scenarios import Scenario
 from envs.scene import FRAME_HZ, FUTURE_FRAMES, HISTORY_FRAMES, Scene
 from envs.world import World
+
+
+LABEL_LOOKBACK_FRAMES = int(round(LANE_CHANGE_WINDOW_S * FRAME_HZ))
 
 
 @dataclass(frozen=True)
@@ -183,9 +186,14 @@ def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tup
     last = len(frames) - 1
     for t in range(HISTORY_FRAMES - 1, last - FUTURE_FRAMES + 1, config.stride):
         crashed = any(t < c <= t + FUTURE_FRAMES for c in crash_frames)
-        samples.append(build_sample(scenes[t], frames[:t + 1], frames[t + 1:t + 1 + FUTURE_FRAMES], config,
+        samples.append(build_sample(scenes[t], _label_past(frames, t), frames[t + 1:t + 1 + FUTURE_FRAMES], config,
                                     seed, t, -1, _group(seed, t), crashed))
     return samples + branch_samples, spreads, crashed_branches
+
+
+def _label_past(frames: list, t: int) -> list:
+    """The recorded frames up to ``t`` that the maneuver labels can look at (4 s back), not the whole episode."""
+    return frames[max(0, t - LABEL_LOOKBACK_FRAMES):t + 1]
 
 
 def _group(seed: int, frame: int) -> int:
@@ -198,7 +206,8 @@ def _branches(world: World, frames, scene: Scene, config: CollectConfig, seed: i
         branch = world.clone()
         future, crashed = _roll_branch(branch, random_plan(branch, rng))
         crashed_count += crashed
-        sample = build_sample(scene, frames, future, config, seed, world.frame, m, _group(seed, world.frame), crashed)
+        sample = build_sample(scene, _label_past(frames, world.frame), future, config, seed, world.frame, m,
+                              _group(seed, world.frame), crashed)
         samples.append(sample)
         if not crashed:
             finals.append(np.where(sample["is_target"][:, None], sample["future"][:, -1], np.nan))
