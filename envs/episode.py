@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.ego import EGO_ID, TrackingEgo
-from envs.measures import time_to_collision
+from envs.measures import LATERAL_MARGIN_M, time_to_collision
 from envs.plan import PLAN_TIMES, PLAN_WAYPOINTS, Plan
 from envs.road import EXIT_END
 from envs.scenarios import Scenario
@@ -59,7 +59,9 @@ class Episode:
         self._exit_time: float | None = None
         self._relative_x: dict[int, float] = {}  # last seen x - ego x of every vehicle ahead at the start
         self._log_frame()
-        self._relative_x = {int(i): float(x) for i, x in zip(*self._others_relative_x()) if x > 0}
+        ids, states, _ = self.world.vehicle_states()
+        self._relative_x = {int(i): float(x - self.world.ego.position[0])
+                            for i, x in zip(ids, states[:, 0]) if i != EGO_ID and x > self.world.ego.position[0]}
 
     @property
     def time_s(self) -> float:
@@ -73,23 +75,18 @@ class Episode:
     def ego_collisions(self) -> list[Collision]:
         return [c for c in self.world.collisions if EGO_ID in c.ids]
 
-    def _others_relative_x(self) -> tuple[np.ndarray, np.ndarray]:
-        ids, states, _ = self.world.vehicle_states()
-        others = ids != EGO_ID
-        return ids[others], states[others, 0] - self.world.ego.position[0]
-
     @property
     def overtaken(self) -> int:
         """Vehicles ahead of the ego at the start that were last seen behind it."""
         return sum(dx < 0 for dx in self._relative_x.values())
 
     def _log_frame(self) -> None:
-        for vid, dx in zip(*self._others_relative_x()):
-            if int(vid) in self._relative_x:
-                self._relative_x[int(vid)] = float(dx)
         ids, states, lanes = self.world.vehicle_states()
         ego_row = int(np.flatnonzero(ids == EGO_ID)[0])
         others = np.flatnonzero(ids != EGO_ID)
+        for vid, dx in zip(ids[others].tolist(), (states[others, 0] - states[ego_row, 0]).tolist()):
+            if vid in self._relative_x:
+                self._relative_x[vid] = dx
         sizes = np.array([[v.LENGTH, v.WIDTH] for v in self.world.road.vehicles])
         ttc = time_to_collision(states[ego_row], states[others], sizes[ego_row], sizes[others])
         gap, follower_acc = self._neighbourhood(states, sizes, ego_row, others)
@@ -105,7 +102,7 @@ class Episode:
         """Bumper gap to the nearest vehicle sharing the ego's path, and the hardest braking behind it."""
         ego = states[ego_row]
         dx = states[others, 0] - ego[0]
-        overlap = np.abs(states[others, 1] - ego[1]) < (sizes[ego_row, 1] + sizes[others, 1]) / 2 + 0.3
+        overlap = np.abs(states[others, 1] - ego[1]) < (sizes[ego_row, 1] + sizes[others, 1]) / 2 + LATERAL_MARGIN_M
         gaps = np.abs(dx) - (sizes[ego_row, 0] + sizes[others, 0]) / 2
         gap = float(gaps[overlap].min()) if overlap.any() else float("inf")
         vehicles = self.world.road.vehicles
