@@ -41,9 +41,11 @@ class ProposalConfig:
 @dataclass(frozen=True)
 class RefineConfig:
     max_speed_mps: float = 35.0
-    min_lon_acc: float = -7.0
+    min_lon_acc: float = -3.5  # inside nuPlan's comfort bounds (-4.05 m/s^2, 4.13 m/s^3), with room for tracking ...
     max_lon_acc: float = 2.4
-    max_lon_jerk: float = 8.0
+    max_lon_jerk: float = 3.5
+    emergency_min_lon_acc: float = -7.0  # ... except for the hard-braking candidates
+    emergency_max_lon_jerk: float = 8.0
     max_lat_speed: float = 3.0
     max_lat_acc: float = 2.5
     max_lat_jerk: float = 5.0

@@ -16,12 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from citsim.predictors.base import Prediction, Predictor
-from envs.plan import PLAN_TIMES, Plan, rough_from_dense
+from envs.plan import Plan
 from envs.road import RoadLayout
 from envs.scene import FRAME_DT, Scene
 from planners.config import PlannerConfig
 from planners.fallback import brake_in_lane, report
-from planners.proposal import CATALOGUE, EgoState, Proposals, propose
+from planners.proposal import CATALOGUE, FRAME_TIMES, EgoState, Proposals, propose
 from planners.query import PredictionError, query
 from planners.refine import Refined, RefineError, TrajectoryRefiner
 from planners.scoring import MODE_BUCKETS, CostModel, Scores, goal_lanes, road_inputs
@@ -98,7 +98,8 @@ class Planner:
         decision = Decision(plan=self._fallback_plan(ego), proposals=proposals, origin=scene.origin, timing_ms=timing)
         try:
             decision.refined = self.refiner.refine(proposals.rough, proposals.keys, ego.position, ego.velocity,
-                                                   ego.acceleration, scene.time_s, self._lane_lines(proposals))
+                                                   ego.acceleration, scene.time_s, self._lane_lines(proposals),
+                                                   proposals.emergency)
             lap("refine")
             decision.prediction = query(self.predictor, scene, decision.refined.position)
             lap("predict")
@@ -134,8 +135,7 @@ class Planner:
         k = int(np.argmin(np.where(safe, scores.total, np.inf)))
         decision.chosen = k
         key = decision.proposals.keys[k]
-        waypoints = rough_from_dense(decision.refined.position[k])
-        decision.plan = Plan(waypoints, PLAN_TIMES, label="/".join(CATALOGUE[key]))
+        decision.plan = Plan(decision.refined.position[k], FRAME_TIMES, label="/".join(CATALOGUE[key]))
 
     def _lane_lines(self, proposals: Proposals):
         """Each candidate's target-lane centre y as a function of world x (K, n), for the refinement."""

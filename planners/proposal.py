@@ -62,6 +62,11 @@ class Proposals:
     target_speed: np.ndarray  # (K,) m/s
 
     @property
+    def emergency(self) -> np.ndarray:
+        """(K,) the hard-braking candidates: the refinement lets them brake beyond the comfort bounds."""
+        return np.array([CATALOGUE[k][1] == "hard_brake" for k in self.keys], dtype=bool)
+
+    @property
     def labels(self) -> list[str]:
         return [f"{CATALOGUE[k][0]}/{CATALOGUE[k][1]}" for k in self.keys]
 

@@ -55,7 +55,9 @@ def query(predictor: Predictor, scene: Scene, trajectories: np.ndarray) -> Predi
     plans = rough_from_dense(trajectories) - scene.origin
     targets = np.arange(1, scene.num_agents)
     try:
-        if answers_everyone(predictor) or not len(targets):
+        if hasattr(predictor, "predict_trajectories"):  # the oracle rolls out exactly what would be executed
+            prediction = predictor.predict_trajectories(scene, trajectories - scene.origin, targets)
+        elif answers_everyone(predictor) or not len(targets):
             prediction = predictor.predict(scene, plans, targets)
         else:
             inside = in_predictor_area(scene)[targets]

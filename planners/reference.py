@@ -4,8 +4,9 @@
   no candidates, no prediction. The runner makes its Episode with ``ego="idm"``.
 - ``oracle``: the shared planner with privileged "predictions": for every
   candidate it clones the simulator (``World.clone()``), lets the tracker
-  follow that candidate for 5 s and reads off how every vehicle truly
-  responds. The upper bound of what a conditional predictor can give.
+  follow that candidate's refined trajectory (what the ego would execute)
+  for 5 s and reads off how every vehicle truly responds. The upper bound
+  of what a conditional predictor can give.
 """
 
 from __future__ import annotations
@@ -13,8 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from citsim.predictors.base import MIN_SIGMA, NUM_MODES, ConstantVelocity, Prediction, check_inputs, mode_index
-from envs.plan import PLAN_TIMES, Plan
+from envs.plan import PLAN_TIMES, PLAN_WAYPOINTS, Plan
 from envs.scene import FUTURE_FRAMES, Scene
+from planners.proposal import FRAME_TIMES
 
 IDM_EGO_KIND = "idm"
 ORACLE_SIGMA_M = 0.3  # the tracker's execution differs slightly between cycles; keep a small spread
@@ -32,15 +34,27 @@ class OracleResponses:
         self.sigma_m = sigma_m
 
     def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
-        plans = check_inputs(scene, plans)
+        """The responses to rough plans (K, 5, 2), relative to the Scene's origin."""
+        return self._rollout(scene, check_inputs(scene, plans), PLAN_TIMES, targets)
+
+    def predict_trajectories(self, scene: Scene, trajectories: np.ndarray,
+                             targets: np.ndarray | None = None) -> Prediction:
+        """The responses to dense 5 Hz trajectories (K, 25, 2), relative to the Scene's origin."""
+        trajectories = np.asarray(trajectories, dtype=np.float64)
+        if trajectories.shape[1:] != (FUTURE_FRAMES, 2) or not np.all(np.isfinite(trajectories)):
+            raise ValueError(f"trajectories must be finite (K, {FUTURE_FRAMES}, 2), got {trajectories.shape}")
+        return self._rollout(scene, trajectories, FRAME_TIMES, targets)
+
+    def _rollout(self, scene: Scene, plans: np.ndarray, times: np.ndarray, targets: np.ndarray | None) -> Prediction:
         targets = np.arange(1, scene.num_agents) if targets is None else np.asarray(targets)
         # start from constant velocity: vehicles that leave the simulated window keep their last motion
-        base = ConstantVelocity().predict(scene, plans[:1], targets).mean[0, :, 0].astype(np.float64)
+        still = np.zeros((1, PLAN_WAYPOINTS, 2))  # constant velocity ignores the plan
+        base = ConstantVelocity().predict(scene, still, targets).mean[0, :, 0].astype(np.float64)
         mean = np.repeat(base[None], len(plans), axis=0)  # (K, N, F, 2)
         wanted = scene.ids[targets]
         for k, plan in enumerate(plans):
             world = self.episode.world.clone()
-            world.ego.follow(Plan(plan + scene.origin, PLAN_TIMES))
+            world.ego.follow(Plan(plan + scene.origin, times))
             for f in range(FUTURE_FRAMES):
                 world.step_frame()
                 ids, states, _ = world.vehicle_states()

@@ -12,10 +12,13 @@ K x 2 problems share one block-diagonal QP that is set up once; a cycle
 only updates its linear term and bounds, and warm-starts from the previous
 cycle's solution shifted by the time elapsed.
 
-Feasibility is guaranteed: the jerk of the first frame is only penalised
-(the measured acceleration may be outside any bound), and the speed bounds
-widen to include the current speed, so "keep the current velocity" is
-always a feasible point.
+The first acceleration lies within a jerk step of the measured one (so a
+new plan continues the motion the ego is in instead of jumping to another
+acceleration), or of the acceleration bound the measured one lies beyond.
+Where that leaves no feasible trajectory (braking close to a standstill) or
+OSQP does not converge, the cycle is solved again with the first
+acceleration free; then "keep the current velocity" is always feasible, as
+the speed bounds widen to include the current speed.
 """
 
 from __future__ import annotations
@@ -96,27 +99,40 @@ class TrajectoryRefiner:
                            warm_starting=True)
         self._previous: dict[int, tuple[float, np.ndarray]] = {}  # key -> (time, absolute (2, n) solution)
 
-    def _bounds(self, v0_lon: float, v0_lat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, v0_lon: float, v0_lat: np.ndarray, a0: np.ndarray, emergency: np.ndarray,
+                continuous: bool) -> tuple[np.ndarray, np.ndarray]:
         """Lower/upper bounds (blocks, 3, n) on speed, acceleration, jerk, before the frame-0 offsets.
 
-        ``v0_lat`` (max_candidates,): each candidate's lateral speed now, relative to its reference line.
+        ``v0_lat`` (max_candidates,): each candidate's lateral speed now, relative to its reference line;
+        ``a0`` (blocks,): the acceleration now; ``emergency`` (max_candidates,): candidates allowed the
+        emergency deceleration and jerk; ``continuous``: whether the first acceleration is held within a
+        jerk step of ``a0``.
         """
         c, n, kmax = self.config, FUTURE_FRAMES, self.max_candidates
         lower, upper = np.empty((2, kmax, 3)), np.empty((2, kmax, 3))
-        lower[0], upper[0] = (0.0, c.min_lon_acc, -c.max_lon_jerk), (max(c.max_speed_mps, v0_lon), c.max_lon_acc,
-                                                                      c.max_lon_jerk)
+        jerk = np.where(emergency, c.emergency_max_lon_jerk, c.max_lon_jerk)
+        lower[0] = np.stack([np.zeros(kmax), np.where(emergency, c.emergency_min_lon_acc, c.min_lon_acc), -jerk], 1)
+        upper[0] = np.stack([np.full(kmax, max(c.max_speed_mps, v0_lon)), np.full(kmax, c.max_lon_acc), jerk], 1)
         vy = np.maximum(c.max_lat_speed, np.abs(v0_lat))
         lower[1] = np.stack([-vy, np.full(kmax, -c.max_lat_acc), np.full(kmax, -c.max_lat_jerk)], axis=1)
         upper[1] = np.stack([vy, np.full(kmax, c.max_lat_acc), np.full(kmax, c.max_lat_jerk)], axis=1)
         lower = np.repeat(lower.reshape(self._blocks, 3, 1), n, axis=2)
         upper = np.repeat(upper.reshape(self._blocks, 3, 1), n, axis=2)
-        lower[:, 2, 0], upper[:, 2, 0] = -INF, INF  # the first frame's jerk depends on a measured acceleration
+        lower[:, 2, 0], upper[:, 2, 0] = -INF, INF  # the first frame's jerk: through the first acceleration
+        if continuous:
+            acc_lo, acc_hi, step = lower[:, 1, 0], upper[:, 1, 0], upper[:, 2, 1] * FRAME_DT
+            lower[:, 1, 0] = np.maximum(acc_lo, np.minimum(a0, acc_hi) - step)
+            upper[:, 1, 0] = np.minimum(acc_hi, np.maximum(a0, acc_lo) + step)
         return lower, upper
 
     def refine(self, rough: np.ndarray, keys: np.ndarray, position: np.ndarray, velocity: np.ndarray,
                acceleration: np.ndarray, time_s: float,
-               reference_line: Callable[[np.ndarray], np.ndarray] | None = None) -> Refined:
+               reference_line: Callable[[np.ndarray], np.ndarray] | None = None,
+               emergency: np.ndarray | None = None) -> Refined:
         """Smooth trajectories for rough plans (K, 5, 2) from the ego's state (world frame).
+
+        Longitudinal acceleration and jerk stay within the comfort bounds, except for the candidates
+        flagged in ``emergency`` (K,), which get the emergency limits.
 
         ``reference_line`` maps world x (K, n + 1; column 0 = now) to each candidate's lane-centre y;
         the lateral profile and its bounds are then relative to that line (so the ego may follow a
@@ -138,25 +154,33 @@ class TrajectoryRefiner:
         r = ref.transpose(2, 0, 1).reshape(self._blocks, n)  # block b = axis * kmax + candidate
         v0_lat = velocity[1] - rise[:, 0] / dt
         a0 = np.concatenate([np.full(kmax, acceleration[0]), acceleration[1] - (rise[:, 1] - 2 * rise[:, 0]) / dt ** 2])
-        a0 = np.clip(a0, np.repeat([c.min_lon_acc, -c.max_lat_acc], kmax), np.repeat([c.max_lon_acc, c.max_lat_acc],
-                                                                                      kmax))
+        a0 = np.clip(a0, np.repeat([c.emergency_min_lon_acc, -c.max_lat_acc], kmax),
+                     np.repeat([c.max_lon_acc, c.max_lat_acc], kmax))
         v0 = np.concatenate([np.full(kmax, velocity[0]), v0_lat])
         ca, cj = initial_offsets(v0, a0)
         track = np.repeat(np.stack(self._track), kmax, axis=0)
         acc_w = np.repeat(c.acc_weight, kmax)[:, None]
         jerk_w = np.repeat(c.jerk_weight, kmax)[:, None]
         q = -2.0 * track * r + 2.0 * acc_w * (ca @ self._da) + 2.0 * jerk_w * (cj @ self._dj)
-        lower, upper = self._bounds(float(velocity[0]), v0_lat)
+        flagged = np.zeros(kmax, dtype=bool)
+        if emergency is not None:
+            flagged[:k] = emergency
         offsets = np.stack([np.zeros_like(ca), ca, cj], axis=1)  # speeds have no frame-0 offset (z_0 = 0)
-        self._solver.update(q=q.ravel(), l=(lower - offsets).ravel(), u=(upper - offsets).ravel())
-        self._solver.warm_start(x=self._warm_start(r, rise, keys, position, time_s).ravel())
-        result = self._solver.solve(raise_error=False)  # a failed solve is reported through its status
+        warm = self._warm_start(r, rise, keys, position, time_s).ravel()
+        for continuous in (True, False):
+            lower, upper = self._bounds(float(velocity[0]), v0_lat, a0, flagged, continuous)
+            self._solver.update(q=q.ravel(), l=(lower - offsets).ravel(), u=(upper - offsets).ravel())
+            self._solver.warm_start(x=warm, y=np.zeros(len(offsets.ravel())))
+            result = self._solver.solve(raise_error=False)  # a failed solve is reported through its status
+            self.relaxed = not continuous
+            if result.info.status in ACCEPTED:
+                break
         if result.info.status not in ACCEPTED:
             raise RefineError(f"OSQP: {result.info.status} after {result.info.iter} iterations")
         z = result.x.reshape(2, kmax, n)[:, :k].transpose(1, 2, 0).copy()  # (K, n, 2) relative positions
         z[..., 1] += rise[:k]
         self._remember(z + position, keys, time_s)
-        a_start = np.clip(acceleration, [c.min_lon_acc, -c.max_lat_acc], [c.max_lon_acc, c.max_lat_acc])
+        a_start = np.clip(acceleration, [c.emergency_min_lon_acc, -c.max_lat_acc], [c.max_lon_acc, c.max_lat_acc])
         return self._derivatives(z, position, velocity, a_start, int(result.info.iter))
 
     def _warm_start(self, r: np.ndarray, rise: np.ndarray, keys: np.ndarray, position: np.ndarray,

@@ -74,8 +74,9 @@ def test_oracle_predicts_exactly_what_then_happens():
     decision = planner.cycle(episode)
     predicted = decision.prediction.mean[decision.chosen, :, 0] + decision.origin  # (N, F, 2) world
     ids = episode.scene.ids[decision.prediction.targets]
+    assert np.array_equal(decision.plan.waypoints, decision.refined.position[decision.chosen])  # executes it
     episode.execute(decision.plan, FRAME_DT)
-    for frame in range(5):
+    for frame in range(25):
         if frame:
             episode.advance(FRAME_DT)
         now_ids, states, _ = episode.world.vehicle_states()

@@ -32,13 +32,37 @@ def test_refined_trajectories_respect_speed_acceleration_and_jerk_bounds():
         out = refiner.refine(rough, np.arange(6), np.array([EGO_X, 4.0]), v0, a0, time_s=trial * 0.6)
         vx, vy = out.velocity[..., 0], out.velocity[..., 1]
         ax, ay = out.acceleration[..., 0], out.acceleration[..., 1]
-        jx, jy = out.jerk[:, 1:, 0], out.jerk[:, 1:, 1]  # the first frame's jerk is only penalised
+        jx, jy = out.jerk[:, 1:, 0], out.jerk[:, 1:, 1]  # the first frame's jerk starts from the measured a0
         assert vx.min() >= -TOL and vx.max() <= max(c.max_speed_mps, v0[0]) + TOL
         assert np.abs(vy).max() <= max(c.max_lat_speed, abs(v0[1])) + TOL
         assert ax.min() >= c.min_lon_acc - TOL and ax.max() <= c.max_lon_acc + TOL
         assert np.abs(ay).max() <= c.max_lat_acc + TOL
         assert np.abs(jx).max() <= c.max_lon_jerk + 2 * TOL / FRAME_DT
         assert np.abs(jy).max() <= c.max_lat_jerk + 2 * TOL / FRAME_DT
+
+
+def test_a_new_plan_continues_the_acceleration_the_ego_is_in():
+    c = RefineConfig()
+    refiner = TrajectoryRefiner(c, max_candidates=1)
+    stop_now = np.stack([EGO_X + np.full(5, 2.0), np.full(5, 4.0)], axis=1)[None]  # wants a standstill at once
+    for a0 in (-2.0, 1.0):
+        out = refiner.refine(stop_now, np.arange(1), np.array([EGO_X, 4.0]), np.array([20.0, 0.0]),
+                             np.array([a0, 0.0]), 0.0)
+        assert out.acceleration[0, 0, 0] >= a0 - c.max_lon_jerk * FRAME_DT - TOL
+    beyond = refiner.refine(stop_now, np.arange(1), np.array([EGO_X, 4.0]), np.array([20.0, 0.0]),
+                            np.array([-6.0, 0.0]), 0.0)  # braking harder than the comfort bound: back within it
+    assert c.min_lon_acc - TOL <= beyond.acceleration[0, 0, 0] <= c.min_lon_acc + c.max_lon_jerk * FRAME_DT + TOL
+
+
+def test_only_emergency_candidates_brake_beyond_the_comfort_bounds():
+    c = RefineConfig()
+    refiner = TrajectoryRefiner(c, max_candidates=2)
+    stop_now = np.tile(np.stack([EGO_X + np.full(5, 2.0), np.full(5, 4.0)], axis=1), (2, 1, 1))
+    out = refiner.refine(stop_now, np.arange(2), np.array([EGO_X, 4.0]), np.array([25.0, 0.0]), np.zeros(2), 0.0,
+                         emergency=np.array([False, True]))
+    ax = out.acceleration[..., 0]
+    assert ax[0].min() >= c.min_lon_acc - TOL
+    assert ax[1].min() < c.min_lon_acc - 1.0 and ax[1].min() >= c.emergency_min_lon_acc - TOL
 
 
 def test_refinement_follows_a_feasible_rough_plan_closely():

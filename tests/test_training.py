@@ -13,7 +13,7 @@ from citsim.models.network import ConditionalNet
 from citsim.models.specs import model_spec
 from citsim.predictors.registry import load_predictor
 from citsim.training import loop
-from citsim.training.config import ConfigError, load_config
+from citsim.training.config import ConfigError, TrainSettings, load_config
 from citsim.training.data import sample_scene
 from citsim.training.synthetic import synthetic_samples
 from envs.dataset import DatasetWriter, sample_fields
@@ -90,6 +90,13 @@ def test_a_run_folder_of_another_config_is_refused(data, tmp_path):
     other = load_config(write_config(tmp_path / "b.toml", "cslstm", nll_epochs=1, learning_rate=0.01))
     with pytest.raises(CheckpointError, match="another config"):
         loop.train(other, data / "train.citsim", data / "val.citsim", out, progress=False)
+
+
+def test_learning_rate_holds_through_mse_then_decays_per_nll_epoch(tmp_path):
+    s = TrainSettings(learning_rate=1e-3, lr_decay=0.5, mse_epochs=2)
+    assert [loop.epoch_learning_rate(s, e) for e in range(5)] == pytest.approx([1e-3, 1e-3, 1e-3, 5e-4, 2.5e-4])
+    with pytest.raises(ConfigError, match=r"lr_decay must be in \(0, 1\]"):
+        load_config(write_config(tmp_path / "c.toml", "cit", lr_decay=1.5))
 
 
 def test_config_errors_name_the_key(tmp_path):

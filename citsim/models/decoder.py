@@ -54,16 +54,24 @@ class ManeuverDecoder(nn.Module):
         self.register_buffer("codes", mode_codes(), persistent=False)
 
     def _run_lstm(self, gates_in: torch.Tensor) -> torch.Tensor:
-        """(B, 4H) constant input gates -> hidden states (steps, B, H)."""
-        h = gates_in.new_zeros(gates_in.shape[0], self.hidden)
-        c = torch.zeros_like(h)
-        states = []
-        for _ in range(self.steps):
-            i, f, g, o = torch.addmm(gates_in, h, self.gates_hidden).chunk(4, 1)
-            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-            h = torch.sigmoid(o) * torch.tanh(c)
-            states.append(h)
-        return torch.stack(states)
+        """(B, 4H) constant input gates (order i, f, g, o) -> hidden states (steps, B, H).
+
+        tanh(x) is computed as 2 sigmoid(2x) - 1 (the same function): torch's CPU tanh is several times
+        slower than its sigmoid, so the g gate is pre-doubled and one sigmoid call covers all four gates.
+        """
+        hid = self.hidden
+        double_g = torch.ones(4 * hid, dtype=gates_in.dtype)
+        double_g[2 * hid:3 * hid] = 2.0
+        gates_in, w_hidden = gates_in * double_g, self.gates_hidden * double_g
+        states = gates_in.new_empty(self.steps, gates_in.shape[0], hid)
+        c = None
+        for step in range(self.steps):
+            gates = gates_in if step == 0 else torch.addmm(gates_in, states[step - 1], w_hidden)  # h_0 = 0
+            i, f, g, o = torch.sigmoid(gates).chunk(4, 1)
+            new = i * (2.0 * g - 1.0)
+            c = new if c is None else new + f * c
+            states[step] = o * (2.0 * torch.sigmoid(2.0 * c) - 1.0)
+        return states
 
     def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
         """z (B, in_dim); position, velocity (B, 2) now -> mean (B, 6, 25, 2), sigma, rho, mode_logp (B, 6)."""

@@ -28,6 +28,7 @@ class TrainSettings:
     seed: int = 0
     batch_size: int = 32  # samples (scenes) per step; each has several targets
     learning_rate: float = 1e-3
+    lr_decay: float = 1.0  # each NLL epoch's learning rate is the previous one's times this
     mse_epochs: int = 2  # pre-training on the true maneuver's mean
     nll_epochs: int = 10  # then NLL of the true maneuver + maneuver cross-entropy
     grad_clip: float = 10.0
@@ -61,6 +62,8 @@ def _settings(path: Path, table: dict) -> TrainSettings:
     settings = TrainSettings(**table)
     if settings.batch_size < 1 or settings.threads < 1 or settings.mse_epochs < 0 or settings.nll_epochs < 0:
         raise ConfigError(f"{path}: [train] batch_size and threads must be >= 1, epochs >= 0")
+    if not 0.0 < settings.lr_decay <= 1.0:
+        raise ConfigError(f"{path}: [train] lr_decay must be in (0, 1], got {settings.lr_decay}")
     return settings
 
 

@@ -28,7 +28,7 @@ from tqdm import tqdm
 from citsim.evaluation import evaluate
 from citsim.models.checkpoint import CheckpointError, load_model, read_tensors, save_model
 from citsim.models.network import ConditionalNet
-from citsim.training.config import TrainConfig
+from citsim.training.config import TrainConfig, TrainSettings
 from citsim.training.data import load_samples, make_batch
 from citsim.training.losses import mse_loss, nll_loss
 from envs.dataset import DatasetReader
@@ -80,6 +80,11 @@ def resume(out: Path, cfg: TrainConfig, net: ConditionalNet, opt: torch.optim.Op
     _restore_optimizer(opt, out / LAST / OPTIMIZER_FILE, state.pop("param_groups"))
     state.pop("config")
     return state
+
+
+def epoch_learning_rate(s: TrainSettings, epoch: int) -> float:
+    """The learning rate of 0-based ``epoch``: constant through MSE pre-training, then decaying per NLL epoch."""
+    return s.learning_rate * s.lr_decay ** max(0, epoch - s.mse_epochs)
 
 
 def train_epoch(net, opt, arrays, cfg: TrainConfig, epoch: int, phase: str, progress: bool) -> float:
@@ -138,6 +143,8 @@ def train(cfg: TrainConfig, data, val, out: str | os.PathLike,
         epoch = state["epochs_done"]
         phase = "mse" if epoch < s.mse_epochs else "nll"
         started = time.perf_counter()
+        for group in opt.param_groups:
+            group["lr"] = epoch_learning_rate(s, epoch)
         train_loss = train_epoch(net, opt, train_arrays, cfg, epoch, phase, progress)
         net.eval()
         metrics = evaluate(net, val_arrays, rough=True)
