@@ -13,9 +13,10 @@ from typing import Callable
 
 import numpy as np
 from highway_env.road.lane import CircularLane, LineType, SineLane, StraightLane
-from highway_env.road.road import Road, RoadNetwork
+from highway_env.road.road import RoadNetwork
 from highway_env.vehicle.objects import Obstacle
 
+from envs.fast_road import FastRoad
 from envs.scenarios import Scenario
 
 LANE_WIDTH = StraightLane.DEFAULT_WIDTH  # 4 m
@@ -33,7 +34,7 @@ EXIT_END = 500.0
 class RoadLayout:
     """A road network plus what the rest of citsim needs to know about it."""
 
-    road: Road
+    road: FastRoad
     main_lanes: int
     lane_offsets: dict[tuple[str, str], int] = field(default_factory=dict)  # edge -> lane number of its id 0
     traffic_destination: str = ""
@@ -96,7 +97,7 @@ def build_road(scenario: Scenario, np_random: np.random.RandomState) -> RoadLayo
 def _highway_road(scenario: Scenario, np_random) -> RoadLayout:
     net = RoadNetwork.straight_road_network(scenario.lanes_count, start=0.0, length=scenario.road_length_m,
                                             speed_limit=35.0, nodes_str=("0", "1"))
-    road = Road(network=net, np_random=np_random)
+    road = FastRoad(network=net, np_random=np_random)
     return RoadLayout(road, scenario.lanes_count, traffic_destination="1", ego_destination="1",
                       x_min=0.0, x_max=scenario.road_length_m)
 
@@ -123,7 +124,7 @@ def _merge_road(scenario: Scenario, np_random) -> RoadLayout:
     net.add_lane("j", "k", ramp)
     net.add_lane("k", "b", converge)
     net.add_lane("b", "c", acceleration)
-    road = Road(network=net, np_random=np_random)
+    road = FastRoad(network=net, np_random=np_random)
     road.objects.append(Obstacle(road, acceleration.position(acceleration.length, 0)))
 
     def ramp_centre(x: np.ndarray) -> np.ndarray:
@@ -148,7 +149,7 @@ def _exit_road(scenario: Scenario, np_random) -> RoadLayout:
     net.add_lane("2", "exit", CircularLane(center=centre, radius=radius, start_phase=3 * np.pi / 2,
                                            end_phase=2 * np.pi, speed_limit=25.0,
                                            line_types=[LineType.CONTINUOUS_LINE, LineType.CONTINUOUS_LINE]))
-    road = Road(network=net, np_random=np_random)
+    road = FastRoad(network=net, np_random=np_random)
 
     def exit_centre(x: np.ndarray) -> np.ndarray:
         along = np.clip(x - EXIT_END, 0.0, radius)

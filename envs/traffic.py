@@ -104,6 +104,7 @@ class TrafficWindow:
         vehicle = BEHAVIOUR_CLASSES[behaviour](road, lane_obj.position(lane_obj.local_coordinates(
             np.array([x, 0.0]))[0], 0.0), heading=lane_obj.heading_at(0.0), speed=speed)
         vehicle.target_speed = desired
+        vehicle.collecting_data = False  # highway-env's linear drivers log regression features every tick otherwise
         vehicle.randomize_behavior()
         vehicle.plan_route_to(self.layout.traffic_destination)
         vehicle.citsim_id = self._next_id

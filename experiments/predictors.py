@@ -7,8 +7,10 @@ Steps, each skipped when its output exists (training resumes unfinished runs):
 1. ``citsim collect`` the train / validation / test sets of the three
    built-in scenarios (seeds 1000+, 2000+, 3000+; 3 counterfactual branches
    per branching state) into data/.
-2. ``citsim train`` each model's experiments/configs/NAME.toml into runs/predictors/NAME
-   (cit_factual is CiT trained on the factual samples only).
+2. ``citsim train`` each model's experiments/configs/NAME.toml into runs/predictors/NAME.
+   cit, pip, cslstm and cit_factual (CiT on the factual samples only) share one schedule
+   (2 MSE + up to 18 NLL epochs, decaying learning rate); the ablation variants cit_v1..v5
+   and their reference cit_short share a shorter one (2 + 7 epochs, constant rate).
 3. ``citsim eval`` every model on the test sets with the full and the rough
    ego plan; the table goes to experiments/results/predictors.md, the
    numbers to experiments/results/predictors.json.
@@ -30,6 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from citsim.evaluation import markdown_table  # noqa: E402
+from citsim.training.config import load_config  # noqa: E402
 
 CITSIM = [sys.executable, "-m", "citsim"]
 DATA = ROOT / "data"
@@ -39,7 +42,7 @@ WEIGHTS = ROOT / "citsim" / "weights"
 SCENARIOS = {"merge": 60, "highway": 30, "exit": 30}  # training episodes per scenario
 SPLITS = {"train": 1000, "val": 2000, "test": 3000}  # first episode seed
 SMALL_SPLIT_EPISODES = {"val": {"merge": 8, "highway": 6, "exit": 6}, "test": {"merge": 10, "highway": 10, "exit": 10}}
-MODELS = ["cit", "pip", "cslstm", "cit_v1", "cit_v2", "cit_v3", "cit_v4", "cit_v5", "cit_factual"]
+MODELS = ["cit", "pip", "cslstm", "cit_factual", "cit_short", "cit_v1", "cit_v2", "cit_v3", "cit_v4", "cit_v5"]
 COUNTERFACTUAL = 3
 
 
@@ -64,13 +67,17 @@ def files(split: str) -> list[str]:
 
 
 def train(model: str) -> None:
-    subprocess.run(CITSIM + ["train", "--config", str(ROOT / "experiments" / "configs" / f"{model}.toml"),
+    subprocess.run(CITSIM + ["train", "--config", str(config_path(model)),
                              "--data", *files("train"), "--val", *files("val"), "--out", str(RUNS / model)],
                    check=True)
 
 
+def config_path(model: str) -> Path:
+    return ROOT / "experiments" / "configs" / f"{model}.toml"
+
+
 def evaluate(model: str, rough: bool) -> dict:
-    name = "cit" if model == "cit_factual" else model
+    name = model if model == "cv" else load_config(config_path(model)).model  # cit_factual, cit_short: "cit"
     cmd = CITSIM + ["eval", "--model", name, "--data", *files("test"), "--json"]
     if model != "cv":
         cmd += ["--checkpoint", str(RUNS / model)]

@@ -8,7 +8,11 @@ displacements (metres) and the Gaussian spread of every frame. The mean is
 the current position plus the cumulative sum of the displacements; each
 displacement is the network's output added to the current-velocity step (a
 constant-velocity prior, so that an untrained residual already extrapolates
-the track). sigma = MIN_SIGMA + exp(.), rho = RHO_MAX * tanh(.).
+the track). sigma = MIN_SIGMA + growth * t + exp(.) at horizon t (``growth``
+0 by default; the shipped models use 0.05 m/s, so no model claims to know a
+position 2 s ahead to 5 cm: without it, long training drove some lateral
+sigmas to the floor and a few lane changes cost NLL ~1000 each), and
+rho = RHO_MAX * tanh(.).
 
 Speed: the LSTM's input is the same at every step, so its input gates are
 computed once per target (plus one vector per maneuver code), and each LSTM
@@ -39,7 +43,7 @@ def mode_codes() -> torch.Tensor:
 
 
 class ManeuverDecoder(nn.Module):
-    def __init__(self, in_dim: int, hidden: int = 128, frames_per_step: int = 5):
+    def __init__(self, in_dim: int, hidden: int = 128, frames_per_step: int = 5, sigma_floor_growth: float = 0.0):
         super().__init__()
         if FUTURE_FRAMES % frames_per_step:
             raise ValueError(f"frames_per_step {frames_per_step} does not divide {FUTURE_FRAMES} frames")
@@ -52,6 +56,8 @@ class ManeuverDecoder(nn.Module):
         self.gates_hidden = nn.Parameter(torch.empty(hidden, 4 * hidden).uniform_(-hidden ** -0.5, hidden ** -0.5))
         self.out = nn.Linear(hidden, frames_per_step * GAUSS_PARAMS)
         self.register_buffer("codes", mode_codes(), persistent=False)
+        times = torch.arange(1, FUTURE_FRAMES + 1, dtype=torch.float32) * FRAME_DT
+        self.register_buffer("sigma_floor", (MIN_SIGMA + sigma_floor_growth * times)[:, None], persistent=False)
 
     def _run_lstm(self, gates_in: torch.Tensor) -> torch.Tensor:
         """(B, 4H) constant input gates (order i, f, g, o) -> hidden states (steps, B, H).
@@ -63,15 +69,14 @@ class ManeuverDecoder(nn.Module):
         double_g = torch.ones(4 * hid, dtype=gates_in.dtype)
         double_g[2 * hid:3 * hid] = 2.0
         gates_in, w_hidden = gates_in * double_g, self.gates_hidden * double_g
-        states = gates_in.new_empty(self.steps, gates_in.shape[0], hid)
-        c = None
+        states, c = [], None
         for step in range(self.steps):
-            gates = gates_in if step == 0 else torch.addmm(gates_in, states[step - 1], w_hidden)  # h_0 = 0
+            gates = gates_in if step == 0 else torch.addmm(gates_in, states[-1], w_hidden)  # h_0 = 0
             i, f, g, o = torch.sigmoid(gates).chunk(4, 1)
             new = i * (2.0 * g - 1.0)
             c = new if c is None else new + f * c
-            states[step] = o * (2.0 * torch.sigmoid(2.0 * c) - 1.0)
-        return states
+            states.append(o * (2.0 * torch.sigmoid(2.0 * c) - 1.0))
+        return torch.stack(states)
 
     def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
         """z (B, in_dim); position, velocity (B, 2) now -> mean (B, 6, 25, 2), sigma, rho, mode_logp (B, 6)."""
@@ -86,7 +91,7 @@ class ManeuverDecoder(nn.Module):
         step = o[..., :2] + (velocity * FRAME_DT)[:, None, None]
         return {
             "mean": position[:, None, None] + torch.cumsum(step, dim=2),
-            "sigma": MIN_SIGMA + torch.exp(o[..., 2:4]),
+            "sigma": self.sigma_floor + torch.exp(o[..., 2:4]),
             "rho": RHO_MAX * torch.tanh(o[..., 4]),
             "mode_logp": mode_logp,
             "lat_logp": lat,

@@ -66,6 +66,7 @@ class NetSpec:
     intention_dim: int = 64
     dec_hidden: int = 128
     frames_per_step: int = 5  # decoder LSTM steps emit this many frames each (1 = one step per frame)
+    sigma_floor_growth: float = 0.0  # m/s: the smallest sigma grows by this per second of horizon
 
     def __post_init__(self):
         if self.interaction not in INTERACTIONS:
@@ -127,7 +128,8 @@ class ConditionalNet(nn.Module):
         z_size = s.enc_dim + interaction_size + (2 * context_size if s.use_iie else 0)
         self.intention = nn.Linear(z_size, s.intention_dim)
         self.fusion = FusionFCN(s.intention_dim) if s.use_fusion else None
-        self.decoder = ManeuverDecoder(s.intention_dim * (2 if s.use_fusion else 1), s.dec_hidden, s.frames_per_step)
+        self.decoder = ManeuverDecoder(s.intention_dim * (2 if s.use_fusion else 1), s.dec_hidden, s.frames_per_step,
+                                       s.sigma_floor_growth)
 
     def _with_channel(self, graph: torch.Tensor, channel: nn.Linear | None, xi: torch.Tensor) -> torch.Tensor:
         if channel is None:

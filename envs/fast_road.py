@@ -1,0 +1,98 @@
+"""highway-env's Road with its two O(N^2) Python loops done as array operations.
+
+Every tick, each IDM/MOBIL driver asks for its leader and follower on one or
+more lanes (``neighbour_vehicles``), and ``step`` tests every pair of
+vehicles for a collision. highway-env does both vehicle by vehicle in
+Python; ``FastRoad`` computes the lane coordinates of all vehicles at once
+and runs the exact pair test only on the pairs that pass highway-env's own
+distance pre-check. The rules are highway-env's (the same lane membership,
+the same tie-breaking, the same pairs in the same order), so the simulated
+traffic is unchanged; the oracle's rollouts and data collection get faster.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from highway_env.road.lane import CircularLane, StraightLane
+from highway_env.road.road import Road
+from highway_env.vehicle.objects import Landmark
+
+ON_LANE_MARGIN_M = 1.0  # highway-env's margin for "on the lane" in its neighbour search
+
+
+VECTORISED_LANES = (StraightLane, CircularLane)  # constant width; other lane kinds take highway-env's loop
+
+
+def lane_coordinates(lane, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(longitudinal, lateral) coordinates of world positions (N, 2) on a straight, sine or circular lane."""
+    if isinstance(lane, StraightLane):  # SineLane is one too, with a sinusoidal lateral offset
+        delta = positions - lane.start
+        longitudinal = delta[:, 0] * lane.direction[0] + delta[:, 1] * lane.direction[1]
+        lateral = delta[:, 0] * lane.direction_lateral[0] + delta[:, 1] * lane.direction_lateral[1]
+        if hasattr(lane, "amplitude"):
+            lateral = lateral - lane.amplitude * np.sin(lane.pulsation * longitudinal + lane.phase)
+        return longitudinal, lateral
+    delta = positions - lane.center
+    phi = np.arctan2(delta[:, 1], delta[:, 0])
+    phi = lane.start_phase + (phi - lane.start_phase + np.pi) % (2 * np.pi) - np.pi
+    radius = np.hypot(delta[:, 0], delta[:, 1])
+    return lane.direction * (phi - lane.start_phase) * lane.radius, lane.direction * (lane.radius - radius)
+
+
+class FastRoad(Road):
+    """A ``Road`` whose neighbour search and collision pre-check are vectorised."""
+
+    def _others(self) -> tuple[list, np.ndarray]:
+        """The vehicles and objects a neighbour search considers (no landmarks), and their positions."""
+        entities = [v for v in self.vehicles + self.objects if not isinstance(v, Landmark)]
+        return entities, np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
+
+    def act(self) -> None:
+        self._positions = self._others()  # nothing moves while the drivers decide
+        try:
+            super().act()
+        finally:
+            self._positions = None
+
+    def neighbour_vehicles(self, vehicle, lane_index=None):
+        """The vehicles just ahead of and behind ``vehicle`` on ``lane_index`` (default: its own lane)."""
+        lane_index = lane_index or vehicle.lane_index
+        if not lane_index:
+            return None, None
+        lane = self.network.get_lane(lane_index)
+        if self.neighbour_vehicles_connected_lanes or not isinstance(lane, VECTORISED_LANES):
+            return super().neighbour_vehicles(vehicle, lane_index)
+        entities, positions = getattr(self, "_positions", None) or self._others()
+        if not entities:
+            return None, None
+        s_all, lat = lane_coordinates(lane, positions)
+        s = lane_coordinates(lane, np.asarray(vehicle.position, dtype=np.float64)[None])[0][0]
+        candidate = ((np.abs(lat) <= lane.width / 2 + ON_LANE_MARGIN_M)
+                     & (s_all >= -lane.VEHICLE_LENGTH) & (s_all < lane.length + lane.VEHICLE_LENGTH))
+        candidate &= np.array([v is not vehicle for v in entities])
+        ahead = np.flatnonzero(candidate & (s_all >= s))
+        behind = np.flatnonzero(candidate & (s_all < s))
+        front = rear = None
+        if len(ahead):  # the nearest ahead; on a tie the last in the list (highway-env's loop order)
+            nearest = s_all[ahead].min()
+            front = entities[ahead[np.flatnonzero(s_all[ahead] == nearest)[-1]]]
+        if len(behind):  # the nearest behind; on a tie the first in the list
+            rear = entities[behind[np.argmax(s_all[behind])]]
+        return front, rear
+
+    def step(self, dt: float) -> None:
+        for vehicle in self.vehicles:
+            vehicle.step(dt)
+        vehicles = self.vehicles
+        if len(vehicles) > 1:  # highway-env's own distance pre-check, for all pairs at once
+            position = np.array([v.position for v in vehicles], dtype=np.float64)
+            diagonal = np.array([v.diagonal for v in vehicles], dtype=np.float64)
+            speed = np.array([v.speed for v in vehicles], dtype=np.float64)
+            delta = position[None] - position[:, None]
+            distance = np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
+            reach = (diagonal[:, None] + diagonal[None]) / 2 + speed[:, None] * dt
+            for i, j in zip(*np.nonzero(np.triu(distance <= reach, k=1))):
+                vehicles[i].handle_collisions(vehicles[j], dt)
+        for vehicle in vehicles:
+            for other in self.objects:
+                vehicle.handle_collisions(other, dt)
