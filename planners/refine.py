@@ -98,6 +98,7 @@ class TrajectoryRefiner:
                            eps_rel=config.eps, max_iter=config.max_iter, polishing=False, verbose=False,
                            warm_starting=True)
         self._previous: dict[int, tuple[float, np.ndarray]] = {}  # key -> (time, absolute (2, n) solution)
+        self.relaxed = False  # whether the last cycle had to free the first acceleration
 
     def _bounds(self, v0_lon: float, v0_lat: np.ndarray, a0: np.ndarray, emergency: np.ndarray,
                 continuous: bool) -> tuple[np.ndarray, np.ndarray]:
