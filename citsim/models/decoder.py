@@ -56,6 +56,9 @@ class ManeuverDecoder(nn.Module):
         self.gates_hidden = nn.Parameter(torch.empty(hidden, 4 * hidden).uniform_(-hidden ** -0.5, hidden ** -0.5))
         self.out = nn.Linear(hidden, frames_per_step * GAUSS_PARAMS)
         self.register_buffer("codes", mode_codes(), persistent=False)
+        double_g = torch.ones(4 * hidden)
+        double_g[2 * hidden:3 * hidden] = 2.0  # the g gate's columns: tanh(x) = 2 sigmoid(2x) - 1
+        self.register_buffer("double_g", double_g, persistent=False)
         times = torch.arange(1, FUTURE_FRAMES + 1, dtype=torch.float32) * FRAME_DT
         self.register_buffer("sigma_floor", (MIN_SIGMA + sigma_floor_growth * times)[:, None], persistent=False)
 
@@ -65,10 +68,7 @@ class ManeuverDecoder(nn.Module):
         tanh(x) is computed as 2 sigmoid(2x) - 1 (the same function): torch's CPU tanh is several times
         slower than its sigmoid, so the g gate is pre-doubled and one sigmoid call covers all four gates.
         """
-        hid = self.hidden
-        double_g = torch.ones(4 * hid, dtype=gates_in.dtype)
-        double_g[2 * hid:3 * hid] = 2.0
-        gates_in, w_hidden = gates_in * double_g, self.gates_hidden * double_g
+        gates_in, w_hidden = gates_in * self.double_g, self.gates_hidden * self.double_g
         states, c = [], None
         for step in range(self.steps):
             gates = gates_in if step == 0 else torch.addmm(gates_in, states[-1], w_hidden)  # h_0 = 0
