@@ -12,9 +12,9 @@ import pytest
 
 from citsim.data.convert import convert
 from citsim.data.interaction import COLUMNS, read_map
-from citsim.data.roadframe import RoadFrame
 from citsim.data.tracks import ConvertError
 from envs.dataset import DatasetReader
+from envs.lanelets import RoadFrame
 from curved_road import (FIRST_FRAME_ID, LANES, PIECES, RAMP_END, RAMP_ENTRY, RAMP_JOIN, assert_same_geometry, ramp_y,
                          to_map)
 from ngsim_text import FIRST_FRAME, ngsim_rows, write

@@ -18,7 +18,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from citsim.data.roadframe import RoadFrame, oriented, road_tracks
+from citsim.data.roadframe import road_tracks
+from envs.lanelets import RoadFrame, oriented
 from citsim.data.tracks import ConvertError, Tracks, resample_to_5hz
 
 VEHICLE_TYPES = ("car", "truck", "bus", "motorcycle", "priorityVehicle", "taxi")  # the ObstacleType values kept

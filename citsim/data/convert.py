@@ -24,11 +24,11 @@ import numpy as np
 from tqdm import tqdm
 
 from citsim.data import commonroad, highd, interaction, mat, ngsim
-from citsim.data.roadframe import RoadFrame
 from citsim.data.tracks import ConvertError, Tracks
 from citsim.data.windows import AREA, CONTEXT_RANGE_M, frame_range, iter_samples
 from envs.dataset import DEFAULT_MAX_AGENTS, DatasetWriter, sample_fields
 from envs.labels import check_rule
+from envs.lanelets import RoadFrame
 from envs.scene import FRAME_HZ
 
 FORMATS = ("ngsim", "highd", "mat", "interaction", "commonroad")

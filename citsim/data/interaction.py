@@ -20,9 +20,10 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from citsim.data.roadframe import Lanelet, RoadFrame, oriented, road_tracks
+from citsim.data.roadframe import road_tracks
 from citsim.data.textrows import integer_column, positive_column, read_columns
 from citsim.data.tracks import ConvertError, Tracks
+from envs.lanelets import Lanelet, RoadFrame, oriented
 
 COLUMNS = ("case_id", "track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy", "psi_rad",
            "length", "width")
