@@ -192,6 +192,28 @@ class RoadFrame:
                                             np.minimum(err, best_err))
         return best_s, best_y
 
+    def _along(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Segment, fraction along it (beyond [0, 1] past the ends) and interpolated unit normal at arc lengths s."""
+        s = np.asarray(s, np.float64)
+        seg = np.clip(np.searchsorted(self.arc, s, side="right") - 1, 0, len(self.line) - 2)
+        t = (s - self.arc[seg]) / (self.arc[seg + 1] - self.arc[seg])
+        n = self.normal[seg] + t[..., None] * (self.normal[seg + 1] - self.normal[seg])  # as to_road's foot
+        return seg, t, n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+    def to_world(self, s: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Map positions (n, 2) of road-frame (s, y): the inverse of ``to_road``."""
+        seg, t, n = self._along(s)
+        a, b = self.line[seg], self.line[seg + 1]
+        return a + t[..., None] * (b - a) + np.asarray(y, np.float64)[..., None] * n
+
+    def heading(self, s: np.ndarray) -> np.ndarray:
+        """Map-frame direction (rad, counter-clockwise from the map's x) of the reference at arc lengths s.
+
+        A road-frame heading h (towards +y, the right, is positive) is map heading ``heading(s) - h``.
+        """
+        _, _, n = self._along(s)
+        return np.arctan2(n[..., 0], -n[..., 1])
+
     def _profile(self, lanelet: Lanelet) -> tuple[np.ndarray, ...] | None:
         """The lanelet's (s, centre y, half width) in the road frame; None unless it runs the reference's way."""
         centre_s, centre_y = self.to_road(centreline(lanelet))
