@@ -14,7 +14,7 @@ from envs.ego import EGO_ID, TrackingEgo
 from envs.measures import LATERAL_MARGIN_M, time_to_collision
 from envs.plan import Plan
 from envs.road import EXIT_END
-from envs.scenarios import MERGING_ROADS, Scenario
+from envs.scenarios import LOG_ROAD, MERGING_ROADS, Scenario
 from envs.scene import FRAME_DT, STATE_FIELDS, Scene
 from envs.world import Collision, World
 
@@ -122,6 +122,8 @@ class Episode:
             self._finish("collision")
         elif not self.world.ego_on_road():
             self._finish("off_road")
+        elif self.scenario.road == LOG_ROAD and self.goal_time_s is not None:
+            self._finish("goal")
         elif self.time_s >= self.scenario.duration_s - 1e-9:
             self._finish("time_limit")
         elif self.scenario.road == "exit" and self._exit_time is None and self.world.ego.position[0] > EXIT_END + 10:
@@ -136,7 +138,9 @@ class Episode:
     def _check_goal(self) -> None:
         if self.goal_time_s is not None:
             return
-        if self.scenario.road in MERGING_ROADS and self.world.merged():
+        if self.scenario.road == LOG_ROAD and self.world.goal_reached():
+            self.goal_time_s = self.time_s
+        elif self.scenario.road in MERGING_ROADS and self.world.merged():
             self.goal_time_s = self.time_s
         elif self.scenario.road == "exit" and self.world.exited():
             self.goal_time_s = self._exit_time = self.time_s
@@ -171,13 +175,16 @@ class Episode:
             self.step_frame()
 
     def reference_time_s(self) -> float | None:
-        """Time to the goal at the desired speed on an empty road (merge, lane_drop, exit; None on the highway).
+        """Time to the goal at the desired speed on an empty road (merge, lane_drop, exit, log; None on the highway).
 
         The ego drives from its start to where the goal's last lane change may begin (the merge zone,
         the exit lane's start) at the desired speed; the lane changes it needs take
         ``REFERENCE_LANE_CHANGE_S`` each, all but the last possibly on the way there.
         """
         layout, s = self.world.layout, self.scenario
+        if s.road == LOG_ROAD:  # to the goal region's nearest point, not before its time interval opens
+            earliest = min(g.time_s[0] for g in self.world.log.goal)
+            return round(max(earliest, (self.world.log.goal_x() - self.start_x) / s.ego_target_speed_mps), 3)
         if s.road in MERGING_ROADS:
             zone_x, changes = layout.merge_zone_start_x, 1
         elif s.road == "exit":
@@ -192,7 +199,7 @@ class Episode:
         log = self.log.arrays()
         collision = bool(self.ego_collisions)
         mean_speed = float(log["speed"].mean())
-        if self.scenario.road in MERGING_ROADS:
+        if self.scenario.road in (*MERGING_ROADS, LOG_ROAD):
             goal = self.goal_time_s is not None
         elif self.scenario.road == "exit":
             goal = self._exit_time is not None
@@ -201,6 +208,7 @@ class Episode:
         on_road = self.termination != "off_road"
         return {
             "scenario": self.scenario.name,
+            **({"scene_set": self.scenario.scene_set} if self.scenario.road == LOG_ROAD else {}),
             "seed": self.seed,
             "collision": collision,
             "collided_with": [int(c.ids[1] if c.ids[0] == EGO_ID else c.ids[0]) for c in self.ego_collisions],

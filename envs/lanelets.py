@@ -246,3 +246,68 @@ class RoadFrame:
             idx = np.flatnonzero(cover)
             lane[idx] += np.interp(s[idx], ps, py) < centre[idx] - half[idx]
         return np.where(best <= OUTSIDE_HALF_WIDTHS, lane, -1)
+
+
+SECTION_TOLERANCE_M = 0.05  # within a road section every lane's centre lies this close to its straight chord
+MIN_SECTION_M = 2.0  # lanelet ends closer than this along the road cut the road once
+
+
+@dataclass(frozen=True)
+class Sections:
+    """The road cut along s into sections in which every lane is straight (in the road frame) to within
+    ``SECTION_TOLERANCE_M``: section k spans ``bounds[k]..bounds[k + 1]``; its lanes, left to right, have
+    centre y ``start[k][i]`` -> ``end[k][i]`` and width ``width[k][i]``."""
+
+    bounds: np.ndarray
+    start: tuple[np.ndarray, ...]
+    end: tuple[np.ndarray, ...]
+    width: tuple[np.ndarray, ...]
+
+
+def _covering(profiles, a: float, b: float) -> list:
+    mid = 0.5 * (a + b)
+    return [p for p in profiles if p[0][0] <= mid <= p[0][-1]]
+
+
+def _worst_bend(profiles, a: float, b: float) -> tuple[float, float]:
+    """(largest distance of a lane centre from its chord over a..b, the s where it is)."""
+    worst, where = 0.0, 0.5 * (a + b)
+    for s, y, _ in _covering(profiles, a, b):
+        inside = (s > a) & (s < b)
+        if not inside.any():
+            continue
+        ya, yb = np.interp([a, b], s, y)
+        off = np.abs(y[inside] - (ya + (yb - ya) * (s[inside] - a) / (b - a)))
+        if off.max() > worst:
+            worst, where = float(off.max()), float(s[inside][off.argmax()])
+    return worst, where
+
+
+def road_sections(frame: RoadFrame) -> Sections:
+    """The road frame's lanelets as straight lane pieces: cut at lanelet ends and where a lane bends."""
+    ends = np.unique(np.concatenate([[p[0][0], p[0][-1]] for p in frame.profiles]))
+    bounds = [float(ends[0])]
+    for x in ends[1:]:
+        if x - bounds[-1] >= MIN_SECTION_M:
+            bounds.append(float(x))
+    bounds[-1] = float(ends[-1])
+    k = 0
+    while k < len(bounds) - 1:
+        a, b = bounds[k], bounds[k + 1]
+        worst, where = _worst_bend(frame.profiles, a, b)
+        if worst > SECTION_TOLERANCE_M and min(where - a, b - where) >= 0.5 * MIN_SECTION_M:
+            bounds.insert(k + 1, where)
+        else:
+            k += 1
+    start, end, width = [], [], []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        lanes = sorted(_covering(frame.profiles, a, b), key=lambda p: np.interp(0.5 * (a + b), p[0], p[1]))
+        kept = []
+        for s, y, half in lanes:  # overlapping lanelets (a lane drawn twice) make one lane
+            if not kept or np.interp(0.5 * (a + b), s, y) - np.interp(0.5 * (a + b), *kept[-1][:2]) > \
+                    np.interp(0.5 * (a + b), s, half):
+                kept.append((s, y, half))
+        start.append(np.array([np.interp(a, s, y) for s, y, _ in kept]))
+        end.append(np.array([np.interp(b, s, y) for s, y, _ in kept]))
+        width.append(np.array([2.0 * np.interp(0.5 * (a + b), s, half) for s, _, half in kept]))
+    return Sections(np.array(bounds), tuple(start), tuple(end), tuple(width))

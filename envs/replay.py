@@ -27,10 +27,11 @@ TRAFFIC_KINDS = ("reactive", "replay")
 
 @dataclass(frozen=True)
 class Tracks:
-    """Every non-ego vehicle of a reference run, frame by frame.
+    """Every non-ego vehicle of a reference run (or of a recorded scene), step by step.
 
-    ``states`` (V, F, 5) world x, y, vx, vy, heading, valid where ``mask``
-    (V, F); vehicle ``ids[v]`` exists from frame ``first[v]`` to
+    ``states`` (V, F, 5) world x, y, vx, vy, heading at steps of ``dt``
+    seconds (a reference run's: its 5 Hz frames), valid where ``mask``
+    (V, F); vehicle ``ids[v]`` exists from step ``first[v]`` to
     ``last[v]`` inclusive; ``sizes`` (V, 2) length, width; ``target_speed``
     (V,) the desired speed it drove with (the ego's MOBIL models its
     followers as IDM drivers at that speed).
@@ -41,6 +42,28 @@ class Tracks:
     mask: np.ndarray
     sizes: np.ndarray
     target_speed: np.ndarray
+    dt: float = FRAME_DT
+
+    def entry_frames(self) -> np.ndarray:
+        """(V,) the 5 Hz frame at which each vehicle enters: the first frame at or after its first step."""
+        return np.ceil(self.first * self.dt / FRAME_DT - 1e-6).astype(np.int64)
+
+    def exit_frames(self) -> np.ndarray:
+        """(V,) the last 5 Hz frame at or before each vehicle's last step."""
+        return np.floor(self.last * self.dt / FRAME_DT + 1e-6).astype(np.int64)
+
+    def state_at(self, row: int, time_s: float) -> np.ndarray:
+        """Vehicle ``row``'s state at ``time_s``: linear between its steps (heading the short way round),
+        held where the next step is missing."""
+        f = time_s / self.dt
+        k = int(np.clip(np.floor(f + 1e-9), 0, self.states.shape[1] - 2))
+        w = float(np.clip(f - k, 0.0, 1.0))
+        a, b = self.states[row, k], self.states[row, k + 1]
+        if not self.mask[row, k + 1]:
+            b = a
+        state = (1.0 - w) * a + w * b
+        state[4] = a[4] + w * np.arctan2(np.sin(b[4] - a[4]), np.cos(b[4] - a[4]))
+        return state
 
     @property
     def first(self) -> np.ndarray:
@@ -102,9 +125,10 @@ class ReplayVehicle(Vehicle):
     """A vehicle that follows a recorded track and does not react to anything."""
 
     def __init__(self, road, tracks: Tracks, row: int, frame: int):
-        state = tracks.states[row, frame]
+        state = tracks.state_at(row, frame * FRAME_DT)
         super().__init__(road, state[:2].copy(), heading=float(state[4]), speed=float(np.hypot(state[2], state[3])))
         self.LENGTH, self.WIDTH = (float(s) for s in tracks.sizes[row])
+        self.diagonal = float(np.hypot(self.LENGTH, self.WIDTH))  # highway-env's collision pre-check uses it
         self.target_speed = float(tracks.target_speed[row])
         self.citsim_id = int(tracks.ids[row])
         self.citsim_behaviour = "replay"
@@ -114,20 +138,13 @@ class ReplayVehicle(Vehicle):
         """Replay needs no decision."""
 
     def step(self, dt: float) -> None:
-        """Move to the track's state ``dt`` later (linear between frames); acceleration from the speeds."""
+        """Move to the track's state ``dt`` later (``Tracks.state_at``); acceleration from the speeds."""
         self.clock += dt
-        f = self.clock / FRAME_DT
-        k = int(np.clip(np.floor(f + 1e-9), 0, self.tracks.states.shape[1] - 2))
-        w = float(np.clip(f - k, 0.0, 1.0))
-        a, b = self.tracks.states[self.row, k], self.tracks.states[self.row, k + 1]
-        if not self.tracks.mask[self.row, k + 1]:
-            b = a
-        state = (1.0 - w) * a + w * b
-        turn = np.arctan2(np.sin(b[4] - a[4]), np.cos(b[4] - a[4]))
+        state = self.tracks.state_at(self.row, self.clock)
         speed = float(np.hypot(state[2], state[3]))
         self.action["acceleration"] = (speed - self.speed) / dt
         self.position = state[:2].copy()
-        self.heading = float(a[4] + w * turn)
+        self.heading = float(state[4])
         self.speed = speed
         if self.impact is not None:  # highway-env's predicted contact: crashed, but the track goes on
             self.crashed, self.impact = True, None
@@ -141,7 +158,7 @@ class ReplayTraffic:
         self.tracks = tracks
         self.layout = layout
         self.frame = 0
-        self._first, self._last = tracks.first, tracks.last
+        self._first, self._last = tracks.entry_frames(), tracks.exit_frames()
 
     def populate(self, ego_x: float) -> None:
         """Add the vehicles present at frame 0 (``ego_x`` is ignored: the reference run placed them)."""
@@ -156,7 +173,7 @@ class ReplayTraffic:
         self._enter(self.frame)
 
     def _enter(self, frame: int) -> None:
-        for row in np.flatnonzero(self._first == frame).tolist():
+        for row in np.flatnonzero((self._first == frame) & (self._last >= frame)).tolist():
             self.layout.road.vehicles.append(ReplayVehicle(self.layout.road, self.tracks, row, frame))
 
 

@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from envs.tomlfile import read_toml
 
 BEHAVIOURS = ("idm", "aggressive", "defensive", "yielding", "courteous", "closing", "ignoring")
@@ -14,6 +16,7 @@ BEHAVIOURS = ("idm", "aggressive", "defensive", "yielding", "courteous", "closin
 # answer a car that visibly commits to cutting in beside them (envs.traffic.PlatoonDriver).
 PLATOON_BEHAVIOURS = ("courteous", "closing", "ignoring")
 ROADS = ("merge", "highway", "exit", "lane_drop")
+LOG_ROAD = "log"  # a recorded scene's road (a CommonRoad file, ``log_scenario``); no TOML file builds one
 MERGING_ROADS = ("merge", "lane_drop")  # the goal: leave the ending lane for a main lane
 MAX_SIMULATION_HZ = 100
 
@@ -58,6 +61,13 @@ class Scenario:
     lane_width_m: float = 4.0  # highway-env's; real highways have 3.5-3.75 m
     driver_spread: float = 0.0  # each driver's IDM/MOBIL parameters x exp(N(0, this)) (0: the behaviour's defaults)
     speed_change_s: float = 0.0  # stop-and-go: drivers draw a new desired speed every this many s on average (0: never)
+    log_file: str = ""  # road "log": the CommonRoad file of the scene (envs.logscene)
+    log_digest: str = ""  # road "log": that file's digest when the scenario was made
+
+    @property
+    def scene_set(self) -> str:
+        """A log scene's set: the folder its file is in (benchmarks pair log scenes of one set by scene)."""
+        return Path(self.log_file).parent.name if self.log_file else ""
 
     @property
     def platoons(self) -> bool:
@@ -232,10 +242,12 @@ def builtin(name: str) -> Scenario:
 
 
 def load_scenario(name_or_path: str) -> Scenario:
-    """A built-in scenario by name, or one defined by a TOML file that extends a built-in."""
+    """A built-in scenario by name, one defined by a TOML file that extends a built-in, or a CommonRoad .xml file."""
     if name_or_path in BUILTINS:
         return BUILTINS[name_or_path]
     path = Path(name_or_path)
+    if path.suffix == ".xml":
+        return log_scenario(path)
     if path.suffix != ".toml" and not path.exists():
         return builtin(name_or_path)
     return scenario_from_table(read_toml(path, ScenarioError, "scenario file"), source=str(path))
@@ -285,10 +297,31 @@ def scenario_from_table(table: dict, source: str) -> Scenario:
     return scenario
 
 
+def log_scenario(path: Path) -> Scenario:
+    """The recorded scene of a CommonRoad file (``envs.logscene``): its duration the goal region's last time, the
+    ego's desired speed the goal's top speed or else the fastest recorded speed (at least its initial speed)."""
+    from envs.logscene import load_log_scene  # it builds on envs.replay, which builds on this module
+
+    scene = load_log_scene(path)
+    speeds = np.hypot(*scene.tracks.states[..., 2:4][scene.tracks.mask].T)
+    start_speed = float(np.hypot(*scene.ego_state[2:4]))
+    goal_speeds = [g.speed[1] for g in scene.goal if g.speed is not None]
+    desired = max(goal_speeds) if goal_speeds else max(float(speeds.max()), start_speed)
+    lanes = [len(w) for w in scene.sections.width]
+    return Scenario(
+        name=Path(scene.path).stem, road=LOG_ROAD,
+        description=f"recorded scene {scene.path}: {len(scene.tracks.ids)} vehicles, {max(lanes)} lanes",
+        duration_s=round(scene.duration_s, 6), vehicles_density=0.0, vehicles_count=len(scene.tracks.ids),
+        traffic_mix={"idm": 1.0}, traffic_speed_mps=(float(speeds.min()), float(speeds.max())),
+        ego_target_speed_mps=max(desired, 1.0), ego_start_speed_mps=start_speed, lanes_count=max(lanes),
+        road_length_m=float(np.ptp(scene.sections.bounds)), lane_width_m=float(np.median(np.concatenate(
+            scene.sections.width))), log_file=scene.path, log_digest=scene.digest)
+
+
 def describe_builtins() -> list[str]:
     return [f"{s.name:17s} {s.description} ({s.duration_s:.0f} s, {s.vehicles_density} veh/100 m/lane)"
             for s in BUILTINS.values()]
 
 
-__all__ = ["BEHAVIOURS", "BUILTINS", "INTERACTIVE", "MERGING_ROADS", "PLATOON_BEHAVIOURS", "Scenario", "ScenarioError",
-           "builtin", "describe_builtins", "load_scenario", "scenario_from_table"]
+__all__ = ["BEHAVIOURS", "BUILTINS", "INTERACTIVE", "LOG_ROAD", "MERGING_ROADS", "PLATOON_BEHAVIOURS", "Scenario", "ScenarioError",
+           "builtin", "describe_builtins", "load_scenario", "log_scenario", "scenario_from_table"]

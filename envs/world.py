@@ -9,10 +9,12 @@ import numpy as np
 from highway_env.vehicle.objects import Obstacle
 
 from envs.ego import EGO_ID, ReferenceEgo, TrackingEgo, make_ego
+from envs.logroad import log_road, log_traffic
+from envs.logscene import LogScene, load_log_scene
 from envs.plan import PLAN_TIMES, Plan
 from envs.replay import make_traffic
 from envs.road import MERGE_CONVERGE_END, RoadLayout, build_road
-from envs.scenarios import Scenario
+from envs.scenarios import LOG_ROAD, Scenario
 from envs.scene import FRAME_DT, FRAME_HZ, HistoryBuffer, Scene
 
 OBSTACLE_ID = -1
@@ -31,7 +33,11 @@ class World:
         self.scenario = scenario
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
-        self.layout: RoadLayout = build_road(scenario, np.random.RandomState(self.seed))
+        # a recorded scene (road "log"): its road, vehicles and goal come from its file; the seed varies nothing
+        self.log: LogScene | None = load_log_scene(scenario.log_file, scenario.log_digest) \
+            if scenario.road == LOG_ROAD else None
+        self.layout: RoadLayout = log_road(self.log, np.random.RandomState(self.seed)) if self.log \
+            else build_road(scenario, np.random.RandomState(self.seed))
         self.road = self.layout.road
         self._lanes = self.road.network.lanes_list()
         self.dt = 1.0 / scenario.simulation_hz
@@ -41,7 +47,8 @@ class World:
         self.road.vehicles.append(self.ego)
         if isinstance(self.ego, TrackingEgo):
             self.ego.follow(self.lane_keep_plan())
-        self.traffic = make_traffic(traffic, scenario, self.seed, self.layout, self.rng)
+        self.traffic = log_traffic(traffic, self.log, self.layout) if self.log \
+            else make_traffic(traffic, scenario, self.seed, self.layout, self.rng)
         self.traffic.populate(self.ego.position[0])
         self.collisions: list[Collision] = []
         self.history = HistoryBuffer()
@@ -54,6 +61,11 @@ class World:
     def _make_ego(self, kind: str):
         s, layout, rng = self.scenario, self.layout, self.rng
         network = self.road.network
+        if self.log is not None:  # the planning problem's initial state
+            state = self.log.ego_state
+            ego = make_ego(kind, self.road, state[:2].copy(), float(state[4]), s.ego_start_speed_mps, self.dt)
+            ego.target_speed = s.ego_target_speed_mps
+            return ego
         if s.road == "merge":
             lane_index = ("j", "k", 0)
             lane = network.get_lane(lane_index)
@@ -163,6 +175,12 @@ class World:
     def merged(self) -> bool:
         """merge / lane_drop: the ego has left the ramp (or the ending lane) for a main lane."""
         return self.ego_lane < self.layout.main_lanes and self.ego.position[0] > self.layout.merge_zone_start_x - 10.0
+
+    def goal_reached(self) -> bool:
+        """log: the ego is in the planning problem's goal region (position, time, speed, orientation)."""
+        ego = self.ego
+        return self.log.goal_reached(self.time_s, float(ego.position[0]), float(ego.position[1]), float(ego.speed),
+                                     float(ego.heading))
 
     def exited(self) -> bool:
         """exit: the ego is in the exit lane or on the exit ramp."""
