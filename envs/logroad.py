@@ -108,23 +108,43 @@ def log_road(scene: LogScene, np_random: np.random.RandomState) -> LogLayout:
 
 
 class LogDriver(IDMVehicle):
-    """A recorded vehicle driven by IDM from its logged state, along the lanes its log drove."""
+    """A recorded vehicle driven by IDM from its logged state, along the lanes its log drove.
 
-    def __init__(self, road, tracks: Tracks, row: int, frame: int, route_x: np.ndarray, route_lane: np.ndarray):
+    highway-env's IDM, with the standstill gap bumper to bumper (``MIN_GAP_M``, whatever the two
+    lengths), a desired speed ``DESIRED_FACTOR`` x its highest logged speed, and its own time
+    headway (``TIME_WANTED``): the one at which its logged state when it entered is IDM's
+    equilibrium behind its logged leader, within ``HEADWAY_S``, so that a logged platoon does not
+    start by braking apart.
+    """
+
+    MIN_GAP_M = 2.0
+    HEADWAY_S = (0.5, 1.5)  # highway-env's (and nuPlan's) 1.5 s at most
+    DESIRED_FACTOR = 1.1
+    LANE_PREVIEW_S = 1.5  # it heads for the lane its log held this far ahead, so its lane changes start in time
+
+    def __init__(self, road, tracks: Tracks, row: int, frame: int, route: tuple[np.ndarray, np.ndarray],
+                 headway_s: float):
         state = tracks.state_at(row, frame * FRAME_DT)
         super().__init__(road, state[:2].copy(), heading=float(state[4]), speed=float(np.hypot(state[2], state[3])),
-                         target_speed=float(tracks.target_speed[row]), enable_lane_change=False)
+                         target_speed=self.DESIRED_FACTOR * float(tracks.target_speed[row]), enable_lane_change=False)
         self.LENGTH, self.WIDTH = (float(v) for v in tracks.sizes[row])
         self.diagonal = float(np.hypot(self.LENGTH, self.WIDTH))
+        self.TIME_WANTED = float(np.clip(headway_s, *self.HEADWAY_S))
         self.citsim_id = int(tracks.ids[row])
         self.citsim_behaviour = "log_idm"
-        self.route_x, self.route_lane = route_x, route_lane
+        self.route_x, self.route_lane = route
+
+    def desired_gap(self, ego_vehicle, front_vehicle=None, projected: bool = True) -> float:
+        """highway-env's desired centre distance, its standstill part ``MIN_GAP_M`` plus the half lengths."""
+        standstill = self.MIN_GAP_M + (ego_vehicle.LENGTH + front_vehicle.LENGTH) / 2
+        return super().desired_gap(ego_vehicle, front_vehicle, projected) - self.DISTANCE_WANTED + standstill
 
     def act(self, action=None):
-        """Aim for the lane the log held at this position (one lane at a time), then IDM."""
+        """Aim for the lane the log held a little ahead (one lane at a time), then IDM."""
         if not self.crashed:
             _from, _to, lane = self.lane_index
-            k = min(int(np.searchsorted(self.route_x, self.position[0])), len(self.route_x) - 1)
+            ahead = self.position[0] + self.speed * self.LANE_PREVIEW_S
+            k = min(int(np.searchsorted(self.route_x, ahead)), len(self.route_x) - 1)
             wanted = lane + int(np.sign(self.route_lane[k] - lane))
             if 0 <= wanted < len(self.road.network.graph[_from][_to]):
                 self.target_lane_index = (_from, _to, wanted)
@@ -140,11 +160,31 @@ class LogReactiveTraffic:
         self._entry, self._exit = tracks.entry_frames(), tracks.exit_frames()
         self._waiting = np.ones(len(tracks.ids), bool)
         self._routes = [self._route(row) for row in range(len(tracks.ids))]
+        self._headways = self._logged_headways()
 
     def _route(self, row: int) -> tuple[np.ndarray, np.ndarray]:
         """(x, lane) of the vehicle's logged states, x made non-decreasing."""
         states = self.tracks.states[row, self.tracks.mask[row]]
         return np.maximum.accumulate(states[:, 0]), self.layout.lanes_at(states[:, 0], states[:, 1])
+
+    def _logged_headways(self) -> np.ndarray:
+        """(V,) each vehicle's IDM equilibrium time headway behind its logged leader in its lane when it enters
+        (inf: no leader): with no speed difference, IDM neither brakes nor accelerates there."""
+        tracks, out = self.tracks, np.full(len(self.tracks.ids), np.inf)
+        for row, frame in enumerate(self._entry.tolist()):
+            others = np.flatnonzero((self._entry <= frame) & (self._exit >= frame))
+            states = np.array([tracks.state_at(r, frame * FRAME_DT) for r in others])
+            lanes = self.layout.lanes_at(states[:, 0], states[:, 1])
+            me = int(np.flatnonzero(others == row)[0])
+            ahead = (lanes == lanes[me]) & (states[:, 0] > states[me, 0])
+            if ahead.any():
+                leader = int(np.flatnonzero(ahead)[np.argmin(states[ahead, 0])])
+                distance = states[leader, 0] - states[me, 0]
+                standstill = LogDriver.MIN_GAP_M + (tracks.sizes[others[leader], 0] + tracks.sizes[row, 0]) / 2
+                speed = max(float(np.hypot(*states[me, 2:4])), 1.0)
+                free = (speed / (LogDriver.DESIRED_FACTOR * max(tracks.target_speed[row], speed))) ** IDMVehicle.DELTA
+                out[row] = (distance * np.sqrt(1.0 - free) - standstill) / speed
+        return out
 
     def populate(self, ego_x: float) -> None:
         """Add the vehicles logged at time 0 (``ego_x`` is ignored: the log placed them)."""
@@ -174,7 +214,7 @@ class LogReactiveTraffic:
         for row in due.tolist():
             if self._free(self.tracks.state_at(row, self.frame * FRAME_DT), self.tracks.sizes[row]):
                 self.layout.road.vehicles.append(LogDriver(self.layout.road, self.tracks, row, self.frame,
-                                                           *self._routes[row]))
+                                                           self._routes[row], float(self._headways[row])))
                 self._waiting[row] = False
 
 
