@@ -256,7 +256,8 @@ def episode_metrics(episode: Episode, stats: dict) -> dict:
     latency = np.asarray(stats.get("latency_ms", []), dtype=np.float64)
     gaps = log["min_gap_m"][np.isfinite(log["min_gap_m"])]
     m = {
-        "scenario": outcome["scenario"], "seed": outcome["seed"], "termination": outcome["termination"],
+        "scenario": outcome["scenario"], **({"scene_set": outcome["scene_set"]} if "scene_set" in outcome else {}),
+        "seed": outcome["seed"], "termination": outcome["termination"],
         "error": outcome.get("error", ""),
         "duration_s": outcome["duration_s"], "success": outcome["success"], "goal_reached": outcome["goal_reached"],
         "time_to_goal_s": outcome["time_to_goal_s"], "reference_time_s": outcome["reference_time_s"],

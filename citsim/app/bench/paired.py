@@ -1,6 +1,8 @@
 """Seed-paired comparisons: each planner against a baseline on the same scenario, traffic and seeds.
 
-Differences are per seed (planner minus baseline), summarised by their mean
+Recorded scenes (CommonRoad files, one instance each) pair by scene instead:
+the scenes of one folder form one group, and a scene stands where a seed
+would. Differences are per seed (planner minus baseline), summarised by their mean
 and a percentile bootstrap 95 % interval over seeds; success is compared with
 McNemar's exact test on the discordant seeds. ``oracle_position`` places a
 planner's mean score between the marginal oracle's (0) and the conditional
@@ -61,11 +63,21 @@ def mcnemar(planner: list[bool], baseline: list[bool]) -> tuple[int, int, float]
     return wins, losses, float(stats.binomtest(wins, wins + losses, 0.5).pvalue)
 
 
-def by_seed(rows: list[dict]) -> dict[tuple[str, str], dict[str, dict[int, dict]]]:
-    """(scenario, traffic) -> planner -> seed -> row."""
-    out: dict[tuple[str, str], dict[str, dict[int, dict]]] = {}
+def group_of(row: dict) -> str:
+    """The scenario group a row is compared in: its scenario, or for a recorded scene its set (``SET/*``)."""
+    return f"{row['scene_set']}/*" if row.get("scene_set") is not None else row["scenario"]
+
+
+def pair_of(row: dict) -> int | str:
+    """What pairs rows of one group: the seed, or for a recorded scene (one instance, whatever the seed) the scene."""
+    return row["scenario"] if row.get("scene_set") is not None else row["seed"]
+
+
+def by_seed(rows: list[dict]) -> dict[tuple[str, str], dict[str, dict[int | str, dict]]]:
+    """(scenario group, traffic) -> planner -> seed (recorded scenes: scene) -> row."""
+    out: dict[tuple[str, str], dict[str, dict[int | str, dict]]] = {}
     for row in rows:
-        out.setdefault((row["scenario"], row["traffic"]), {}).setdefault(row["planner"], {})[row["seed"]] = row
+        out.setdefault((group_of(row), row["traffic"]), {}).setdefault(row["planner"], {})[pair_of(row)] = row
     return out
 
 

@@ -167,7 +167,8 @@ def write_report(out: Path, suite: dict, rows: list[dict], recordings: dict, com
         explain = (f"Seed-paired against {BASELINE}: mean difference [percentile bootstrap 95 % interval over seeds]; "
                    f"time to goal on the seeds both reached it; success: seeds only this planner / only {BASELINE} "
                    f"succeeded on, with McNemar's exact p; between the oracles: (score − {MARGINAL}) / "
-                   f"({CONDITIONAL} − {MARGINAL}). Discomfort caused: seconds followers brake beyond 3 m/s².")
+                   f"({CONDITIONAL} − {MARGINAL}). Discomfort caused: seconds followers brake beyond 3 m/s². "
+                   f"Recorded scenes (groups FOLDER/*) pair by scene instead of by seed: each scene has one instance.")
         md += ["## Paired comparison", "", explain, ""]
         body += ["<h2>Paired comparison</h2>", f"<p>{html.escape(explain)}</p>"]
         for title, note, header, lines in paired:

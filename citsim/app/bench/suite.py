@@ -11,7 +11,7 @@ from pathlib import Path
 from citsim.app.arguments import SEED_LIMIT
 from citsim.app.bench.results import RESULTS_SCHEMA_VERSION, provenance, provenance_digest
 from envs.replay import TRAFFIC_KINDS
-from envs.scenarios import Scenario, load_scenario
+from envs.scenarios import LOG_ROAD, Scenario, load_scenario
 from envs.tomlfile import read_toml
 from planners.config import load_planner_config
 from planners.registry import PLANNER_NAMES, PlannerError, resolve_planner
@@ -31,7 +31,7 @@ class SuiteError(ValueError):
 @dataclass(frozen=True)
 class Suite:
     name: str
-    scenarios: tuple[str, ...]  # built-in names or scenario TOML files
+    scenarios: tuple[str, ...]  # built-in names, scenario TOML files or CommonRoad .xml files (a folder: its .xml files)
     planners: tuple[str, ...]  # items of planners.registry.resolve_planner: NAME, LABEL=MODULE:NAME or LABEL=DIR
     config: str | None = None  # planner config TOML shared by every planner (None: the defaults)
     episodes: int = 10
@@ -92,7 +92,10 @@ class Suite:
         return range(self.seed, self.seed + self.episodes)
 
     def jobs(self) -> list[dict]:
-        """One job per scenario x traffic x seed x planner: every planner meets the same seeds."""
+        """One job per scenario x traffic x seed x planner: every planner meets the same seeds.
+
+        A recorded scene (a CommonRoad file) has one instance, whatever the seed: it runs at the first seed only.
+        """
         jobs = []
         for spec in self.scenarios:
             scenario = load_scenario(spec)
@@ -100,7 +103,7 @@ class Suite:
             digest = scenario_digest(scenario)
             made_by = {item: provenance(item, self.config, digest) for item in self.planners}
             for traffic in self.traffic:
-                for seed in self.seeds:
+                for seed in (self.seeds[:1] if scenario.road == LOG_ROAD else self.seeds):
                     for item in self.planners:
                         planner = self.label(item)
                         jobs.append({"key": job_key(scenario.name, digest, planner, traffic, seed, made_by[item]),
@@ -111,9 +114,17 @@ class Suite:
         return jobs
 
 
+LOG_FIELDS = ("log_file", "log_digest")  # a recorded scene's; left out of other scenarios' digests
+
+
 def scenario_digest(scenario: Scenario) -> str:
-    """A short hash of every field, so results of an edited scenario file are not mistaken for the old ones."""
-    return hashlib.sha256(json.dumps(dataclasses.asdict(scenario), sort_keys=True).encode()).hexdigest()[:10]
+    """A short hash of every field, so results of an edited scenario file are not mistaken for the old ones.
+
+    A recorded scene's fields (its file and the file's digest) count only in its own digest, so the built-in
+    scenarios keep the digests they had before recorded scenes existed.
+    """
+    table = {k: v for k, v in dataclasses.asdict(scenario).items() if k not in LOG_FIELDS or scenario.road == LOG_ROAD}
+    return hashlib.sha256(json.dumps(table, sort_keys=True).encode()).hexdigest()[:10]
 
 
 def job_key(scenario: str, digest: str, planner: str, traffic: str, seed: int, made_by: dict) -> str:
@@ -143,6 +154,20 @@ def parse_names(value: str | list, key: str, source: str) -> tuple[str, ...]:
     return tuple(i.strip() for i in items)
 
 
+def expand_folders(scenarios: tuple[str, ...], source: str) -> tuple[str, ...]:
+    """Scenario names with each folder replaced by the CommonRoad .xml files in it (sorted by name)."""
+    out: list[str] = []
+    for spec in scenarios:
+        if not Path(spec).is_dir():
+            out.append(spec)
+            continue
+        files = sorted(str(p) for p in Path(spec).glob("*.xml"))
+        if not files:
+            raise SuiteError(f"{source}: scenarios: {spec}: a folder without CommonRoad .xml files")
+        out.extend(files)
+    return tuple(out)
+
+
 def load_suite(path: Path) -> Suite:
     """A suite from a TOML file; scenario files in it are relative to the suite file's folder."""
     path = Path(path)
@@ -155,7 +180,8 @@ def load_suite(path: Path) -> Suite:
             raise SuiteError(f"{path}: missing key {key!r}")
     values = dict(table)
     values.setdefault("name", path.stem)
-    values["scenarios"] = tuple(_relative_to(s, path.parent) for s in parse_names(table["scenarios"], "scenarios", str(path)))
+    values["scenarios"] = expand_folders(tuple(_relative_to(s, path.parent) for s in parse_names(
+        table["scenarios"], "scenarios", str(path))), str(path))
     values["planners"] = parse_names(table["planners"], "planners", str(path))
     if "traffic" in table:
         values["traffic"] = parse_traffic(table["traffic"], str(path))
@@ -165,9 +191,12 @@ def load_suite(path: Path) -> Suite:
 
 
 def _relative_to(spec: str, folder: Path) -> str:
-    """A scenario file named relative to the suite's folder, when it is there; built-in names unchanged."""
+    """A scenario file (or folder of them) named relative to the suite's folder, when it is there; built-in names
+    unchanged."""
     candidate = folder / spec
-    return str(candidate) if spec.endswith(".toml") and candidate.is_file() else spec
+    if spec.endswith((".toml", ".xml")) and candidate.is_file() or candidate.is_dir():
+        return str(candidate)
+    return spec
 
 
 def suite_to_json(suite: Suite) -> dict:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from citsim.app.bench.paired import group_of
 from citsim.app.closed_loop_metrics import with_reference_progress
 
 Z95 = 1.959963984540054
@@ -96,10 +97,11 @@ def rescore_against_oracle(rows: list[dict]) -> list[dict]:
 
 
 def group_table(rows: list[dict]) -> list[dict]:
-    """One entry per scenario x traffic x planner (in first-seen order) with an Estimate per metric."""
+    """One entry per scenario (recorded scenes: per set) x traffic x planner (in first-seen order) with an Estimate
+    per metric."""
     groups: dict[tuple[str, str, str], list[dict]] = {}
     for row in rescore_against_oracle(rows):
-        groups.setdefault((row["scenario"], row["traffic"], row["planner"]), []).append(row)
+        groups.setdefault((group_of(row), row["traffic"], row["planner"]), []).append(row)
     table = []
     for (scenario, traffic, planner), members in groups.items():
         references = sorted({m["progress_reference"] for m in members})

@@ -23,8 +23,8 @@ OPTIONS = ("scenarios", "planners", "config", "episodes", "seed", "traffic", "wo
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--suite", type=Path, help="a suite TOML file (experiments/suites/quick.toml, full.toml)")
-    parser.add_argument("--scenarios", help="comma list of built-in names or scenario TOML files "
-                                            "(default: merge,highway,exit)")
+    parser.add_argument("--scenarios", help="comma list of built-in names, scenario TOML files, CommonRoad .xml files "
+                                            "or folders of them (default: merge,highway,exit)")
     parser.add_argument("--planners", help="comma list of planner table names (cit, pip, cslstm, cv, idm, oracle, "
                                            "...), LABEL=MODULE:NAME (your own Predictor) or LABEL=DIR (a checkpoint "
                                            "folder) (default: cv,idm)")
@@ -48,7 +48,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def build_suite(args: argparse.Namespace):
-    from citsim.app.bench.suite import Suite, load_suite, parse_names, parse_traffic
+    from citsim.app.bench.suite import Suite, expand_folders, load_suite, parse_names, parse_traffic
 
     suite = load_suite(args.suite) if args.suite else Suite(name="bench", scenarios=("merge", "highway", "exit"),
                                                             planners=("cv", "idm"))
@@ -59,6 +59,8 @@ def build_suite(args: argparse.Namespace):
             continue
         if key in ("scenarios", "planners"):
             value = parse_names(value, f"--{key}", "command line")
+            if key == "scenarios":
+                value = expand_folders(value, "command line")
         elif key == "traffic":
             value = parse_traffic(value, "command line")
         changes[key] = value
@@ -85,7 +87,8 @@ def bench_into(out: Path, args: argparse.Namespace, suite) -> int:
 
     log = sys.stderr if args.json else sys.stdout
     print(f"{suite.name}: {len(suite.jobs())} episodes ({len(suite.scenarios)} scenarios x {len(suite.traffic)} "
-          f"traffic x {suite.episodes} seeds x {len(suite.planners)} planners), {suite.executor} executor, "
+          f"traffic x {suite.episodes} seeds (recorded scenes: 1) x {len(suite.planners)} planners), "
+          f"{suite.executor} executor, "
           f"{suite.workers} workers -> {out}", file=log)
     run = run_suite(suite, out, log=sys.stderr, log_cycles=args.log_cycles)
     recordings = record_worst(suite, run.rows, out, log=sys.stderr) if suite.record_worst and run.rows else {}

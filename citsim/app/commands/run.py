@@ -19,7 +19,8 @@ from planners.registry import DEFAULT_PLANNER, PLANNER_NAMES, planner_from_optio
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", default="merge", help="built-in name or a .toml file (default: merge)")
+    parser.add_argument("--scenario", default="merge", help="built-in name, a .toml file or a CommonRoad .xml file "
+                                                            "(a recorded scene, docs/real_data.md) (default: merge)")
     parser.add_argument("--planner", help=f"one of {', '.join(PLANNER_NAMES)} (default: {DEFAULT_PLANNER})")
     parser.add_argument("--checkpoint", help="a checkpoint folder for the --planner's network instead of its "
                                              "shipped weights")
