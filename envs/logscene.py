@@ -24,7 +24,6 @@ from envs.commonroad import CommonRoadError
 from envs.lanelets import STEP_M, RoadFrame, Sections, densified, road_sections
 from envs.replay import Tracks
 
-EGO_SIZE_M = (5.0, 2.0)  # highway-env's car: a planning problem gives no ego size
 
 
 @dataclass(frozen=True)
