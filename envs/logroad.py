@@ -45,6 +45,7 @@ class LogLayout(RoadLayout):
         # lanes a section lacks lie where they would: one more lane width right of its last lane
         self._start, self._end = (np.stack([np.concatenate([c, c[-1] + np.arange(1, lanes - len(c) + 1) * w[-1]])
                                             for c, w in zip(centres, s.width)]) for centres in (s.start, s.end))
+        self._width = np.stack([np.concatenate([w, np.full(lanes - len(w), w[-1])]) for w in s.width])
 
     def _section(self, x: np.ndarray) -> np.ndarray:
         return np.clip(np.searchsorted(self._bounds, x, side="right") - 1, 0, len(self._count) - 1)
@@ -72,12 +73,12 @@ class LogLayout(RoadLayout):
         return str(k), str(k + 1), min(int(lane), int(self._count[k]) - 1)
 
     def lanes_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Lane numbers of road positions: the nearest lane centre of the section there."""
+        """Lane numbers of road positions: the section's lane nearest in half widths (the converter's rule)."""
         x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
         k = self._section(x)
         u = np.clip((x - self._bounds[k]) / (self._bounds[k + 1] - self._bounds[k]), 0.0, 1.0)
         centres = self._start[k] + u[:, None] * (self._end[k] - self._start[k])
-        distance = np.abs(centres - y[:, None])
+        distance = np.abs(centres - y[:, None]) / self._width[k]
         distance[np.arange(centres.shape[1])[None] >= self._count[k][:, None]] = np.inf
         return distance.argmin(axis=1)
 

@@ -46,6 +46,8 @@ def test_the_road_and_ego_come_from_the_file(scene):
     np.testing.assert_allclose(centres, np.stack([to_map(x, np.full_like(x, c)) for c in CENTRES]), atol=0.01)
     widths = [layout.road.network.get_lane(layout.main_lane_index(100.0, k)).width for k in range(5)]
     np.testing.assert_allclose(widths, WIDTHS, atol=0.01)
+    points = np.random.default_rng(0).uniform([5.0, -16.0], [390.0, 1.5], (500, 2))  # the converter's lanes too
+    np.testing.assert_array_equal(layout.lanes_at(*points.T), log.frame.lanes(*points.T))
     ego = episode.world.ego
     np.testing.assert_allclose(log.frame.to_world(*ego.position), to_map(EGO_S, CENTRES[EGO_LANE]), atol=0.01)
     assert episode.world.ego_lane == EGO_LANE and ego.speed == 16.0 and abs(ego.heading) < 1e-3
