@@ -59,6 +59,13 @@ class YieldingVehicle(IDMVehicle):
         return best
 
 
+class EagerVehicle(IDMVehicle):
+    """An IDM/MOBIL driver that changes lanes for small gains and ignores what it costs the others."""
+
+    POLITENESS = 0.0
+    LANE_CHANGE_MIN_ACC_GAIN = 0.05  # m/s^2 (highway-env's default 0.2)
+
+
 class PlatoonDriver(IDMVehicle):
     """A driver of a dense platoon: keeps its lane and its own time headway; its trait is hidden from the planner.
 
@@ -146,6 +153,7 @@ class IgnoringDriver(PlatoonDriver):
 BEHAVIOUR_CLASSES = {
     "idm": IDMVehicle,
     "aggressive": AggressiveVehicle,
+    "eager": EagerVehicle,
     "defensive": DefensiveVehicle,
     "yielding": YieldingVehicle,
     "courteous": CourteousDriver,
@@ -163,6 +171,18 @@ def _vary_driver(vehicle: IDMVehicle, factors: np.ndarray) -> None:
     vehicle.COMFORT_ACC_MIN *= factors[3]
     vehicle.POLITENESS *= factors[4]
     vehicle.LANE_CHANGE_MIN_ACC_GAIN *= factors[5]
+
+
+def _plan_free_route(vehicle: IDMVehicle, destination: str) -> None:
+    """Route the driver to ``destination`` with its lanes left to MOBIL.
+
+    highway-env's route starts with the vehicle's full lane index, and MOBIL
+    refuses every change away from a route's lane: on a road that is one edge
+    long, drivers would keep their spawn lane for good.
+    """
+    vehicle.plan_route_to(destination)
+    start, end, _ = vehicle.route[0]
+    vehicle.route[0] = (start, end, None)
 
 
 class TrafficWindow:
@@ -209,7 +229,7 @@ class TrafficWindow:
         vehicle.randomize_behavior()
         if self.scenario.driver_spread:
             _vary_driver(vehicle, np.exp(self.rng.normal(0.0, self.scenario.driver_spread, 6)))
-        vehicle.plan_route_to(self.layout.traffic_destination)
+        _plan_free_route(vehicle, self.layout.traffic_destination)
         vehicle.citsim_id = self._next_id
         vehicle.citsim_behaviour = behaviour
         self._next_id += 1

@@ -11,10 +11,11 @@ Steps (each skips outputs that exist; training resumes unfinished runs):
 
 1. ``collect``: ``citsim collect`` the train / validation / test sets (seeds 1000+, 2000+, 3000+;
    counterfactual branches every 2 s, 3 on the merges, 1 elsewhere, where they cost most of the
-   simulation) into data/: the built-in merge, highway and exit, and the training variants of
-   ``experiments/scenarios/variants`` (3.5 and 3.75 m lanes, heterogeneous drivers, 0.1 m position
-   noise on histories). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s on 3.6 m
-   lanes) is collected for the test split only: no model trains or selects on it, it measures transfer.
+   simulation) into data/: the built-in merge, highway, exit and merge_interactive, and the training
+   variants of ``experiments/scenarios/variants`` (3.5-3.75 m lanes, heterogeneous drivers, 0.1 m
+   position noise on histories; eager lane changers for lane-change labels; slow stop-and-go traffic at
+   2-20 m/s). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s, denser, on 3.6 m lanes)
+   is collected for the test split only: no model trains or selects on it, it measures transfer.
 2. ``train``: ``citsim train`` each model's experiments/configs/NAME.toml into runs/predictors/NAME on
    the training files, early-stopping on the validation files.
 3. ``eval``: ``citsim eval`` every model on each scenario's file of one split, with the full and the
@@ -52,8 +53,11 @@ SCENARIOS = {
     "merge": ("merge", 0.0, 3, {"train": 24, "val": 4, "test": 10}),
     "highway": ("highway", 0.0, 1, {"train": 6, "val": 2, "test": 4}),
     "exit": ("exit", 0.0, 1, {"train": 6, "val": 2, "test": 4}),
+    "merge_interactive": ("merge_interactive", 0.0, 3, {"train": 12, "val": 2, "test": 4}),
     "merge_narrow": (str(VARIANTS / "merge_narrow.toml"), NOISE_M, 3, {"train": 8, "val": 2, "test": 0}),
     "highway_narrow": (str(VARIANTS / "highway_narrow.toml"), NOISE_M, 1, {"train": 4, "val": 0, "test": 0}),
+    "highway_weaving": (str(VARIANTS / "highway_weaving.toml"), NOISE_M, 0, {"train": 24, "val": 4, "test": 4}),
+    "highway_slow": (str(VARIANTS / "highway_slow.toml"), NOISE_M, 1, {"train": 10, "val": 2, "test": 0}),
     "highway_congested": (str(VARIANTS / "highway_congested.toml"), NOISE_M, 0, {"train": 0, "val": 0, "test": 4}),
 }
 HELD_OUT = ("highway_congested",)
