@@ -9,7 +9,7 @@ from pathlib import Path
 
 from envs.tomlfile import read_toml
 
-BEHAVIOURS = ("idm", "aggressive", "eager", "defensive", "yielding", "courteous", "closing", "ignoring")
+BEHAVIOURS = ("idm", "aggressive", "defensive", "yielding", "courteous", "closing", "ignoring")
 # Platoon drivers (courteous, closing, ignoring) keep their lane at a short headway; their trait decides how they
 # answer a car that visibly commits to cutting in beside them (envs.traffic.PlatoonDriver).
 PLATOON_BEHAVIOURS = ("courteous", "closing", "ignoring")

@@ -59,13 +59,6 @@ class YieldingVehicle(IDMVehicle):
         return best
 
 
-class EagerVehicle(IDMVehicle):
-    """An IDM/MOBIL driver that changes lanes for small gains and ignores what it costs the others."""
-
-    POLITENESS = 0.0
-    LANE_CHANGE_MIN_ACC_GAIN = 0.05  # m/s^2 (highway-env's default 0.2)
-
-
 class PlatoonDriver(IDMVehicle):
     """A driver of a dense platoon: keeps its lane and its own time headway; its trait is hidden from the planner.
 
@@ -153,7 +146,6 @@ class IgnoringDriver(PlatoonDriver):
 BEHAVIOUR_CLASSES = {
     "idm": IDMVehicle,
     "aggressive": AggressiveVehicle,
-    "eager": EagerVehicle,
     "defensive": DefensiveVehicle,
     "yielding": YieldingVehicle,
     "courteous": CourteousDriver,

@@ -41,3 +41,24 @@ def test_gymnasium_env_reset_and_step():
     obs, reward, terminated, truncated, info = env.step(action)
     assert reward > 15.0 and not terminated
     assert info["outcome"]["seed"] == 3
+
+
+def lane_changes(scenario, seed: int, frames: int) -> int:
+    """Lane changes of the surrounding traffic over ``frames`` 5 Hz frames of a real episode."""
+    world = Episode(scenario, seed=seed).world
+    lanes, changes = {}, 0
+    for _ in range(frames):
+        world.step_frame()
+        for vehicle in world.road.vehicles:
+            if vehicle is world.ego:
+                continue
+            lane = vehicle.lane_index[2]
+            changes += vehicle.citsim_id in lanes and lanes[vehicle.citsim_id] != lane
+            lanes[vehicle.citsim_id] = lane
+    return changes
+
+
+def test_traffic_changes_lanes_on_a_one_edge_highway():
+    # highway-env's route pins its first lane; left pinned, MOBIL would refuse every change on this road.
+    assert lane_changes(builtin("highway"), seed=1000, frames=150) >= 2
+
