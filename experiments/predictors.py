@@ -6,6 +6,7 @@
     .venv/bin/python experiments/predictors.py eval --split test --models cit pip cslstm   # once per reported model
     .venv/bin/python experiments/predictors.py eval --split test --shipped                 # citsim/weights/*
     .venv/bin/python experiments/predictors.py table --split test --shipped                # the README's tables
+    .venv/bin/python experiments/predictors.py ship --models cit pip cslstm cit_v5         # runs -> citsim/weights
 
 Steps (each skips outputs that exist; training resumes unfinished runs):
 
@@ -23,12 +24,16 @@ Steps (each skips outputs that exist; training resumes unfinished runs):
    Selection uses ``--split val`` only; the test split is read once per reported model. Results go
    to experiments/results/predictors_{split}[_shipped][_TAG].json and .md.
 4. ``table``: the README's compact tables (rough plans) from those results.
+5. ``ship``: copy trained runs into citsim/weights/NAME with their test figures (``eval.json``, from
+   ``eval --split test``) and the record of the data they were trained, selected and tested on
+   (``data.json``: each file's collection metadata).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -38,6 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 from citsim.open_loop_metrics import markdown_table  # noqa: E402
 from citsim.training.config import load_config  # noqa: E402
+from envs.dataset import DatasetReader  # noqa: E402
 
 CITSIM = [sys.executable, "-m", "citsim"]
 DATA = ROOT / "data"
@@ -122,6 +128,25 @@ def checkpoint(model: str, shipped: bool) -> Path | None:
     return RUNS / model
 
 
+SHIPPED_FILES = ("model.safetensors", "config.json", "train_log.jsonl")
+
+
+def ship(model: str) -> None:
+    """citsim/weights/MODEL from runs/predictors/MODEL, its test-split figures and its data's record."""
+    tested = [r for r in json.loads((RESULTS / f"{results_stem('test', False, '')}.json").read_text())
+              if r["model"] == model]
+    if not tested:
+        raise SystemExit(f"ship: {model} has no test-split results; run `eval --split test --models {model}` first")
+    out = WEIGHTS / model
+    out.mkdir(parents=True, exist_ok=True)
+    for name in SHIPPED_FILES:
+        shutil.copyfile(RUNS / model / name, out / name)
+    (out / "eval.json").write_text(json.dumps(tested, indent=2) + "\n")
+    record = {split: [{"file": data_file(split, s).name, "metadata": DatasetReader(data_file(split, s)).metadata}
+                      for s in scenarios(split)] for split in SPLITS}
+    (out / "data.json").write_text(json.dumps(record, indent=2) + "\n")
+
+
 def results_stem(split: str, shipped: bool, tag: str) -> str:
     return f"predictors_{split}" + ("_shipped" if shipped else "") + (f"_{tag}" if tag else "")
 
@@ -147,7 +172,7 @@ def readme_table(results: list[dict], plan: str = "rough") -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("step", choices=("collect", "train", "eval", "table"))
+    parser.add_argument("step", choices=("collect", "train", "eval", "table", "ship"))
     parser.add_argument("--models", nargs="+", default=["cit", "pip", "cslstm"])
     parser.add_argument("--splits", nargs="+", choices=tuple(SPLITS), default=("test", "val", "train"),
                         help="collect: which splits (default: all; two processes may collect different splits)")
@@ -163,6 +188,10 @@ def main() -> int:
     if args.step == "train":
         for model in args.models:
             train(model)
+        return 0
+    if args.step == "ship":
+        for model in args.models:
+            ship(model)
         return 0
     stem = results_stem(args.split, args.shipped, args.tag)
     if args.step == "table":
