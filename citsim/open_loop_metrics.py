@@ -17,6 +17,10 @@
   the plan is about that). The ``_reactive`` figures keep the pairs whose true responses differ by
   more than ``REACTIVE_M`` at 5 s (most targets do not react to the ego at all).
 
+``per_episode`` holds each episode's sums (squared errors and NLLs per horizon, target counts), so
+that two evaluations of one file can be compared by a paired bootstrap over episodes
+(``paired_bootstrap``) without running the models again.
+
 Each sample's own ego future is the plan (``rough=True``: a planner's kind of coarse candidate for
 it, ``citsim.training.data.coarse_plan``). Samples where someone crashed are not evaluated here (see
 ``training.data.load_samples``); the eval command reports them separately on request.
@@ -41,6 +45,8 @@ from envs.plan import PLAN_TIMES, ROUGH_FRAME_INDEX
 
 HORIZONS_S = PLAN_TIMES.tolist()
 REACTIVE_M = 1.0  # pairs whose true responses differ by more than this at 5 s count as "reactive"
+BOOTSTRAP_RESAMPLES = 10000
+BOOTSTRAP_SEED = 0  # every comparison of n episodes uses the same resamples: tables are reproducible
 
 
 def predictor_outputs(predictor: Predictor, arrays: dict[str, np.ndarray], idx: np.ndarray,
@@ -81,8 +87,7 @@ class MetricSums:
         self.lateral_prior = lateral_prior
         self.confusion = np.zeros((len(LATERAL_MANEUVERS),) * 2, np.int64)
         self.lateral_ce = self.lateral_ce_prior = 0.0
-        self.sq = np.zeros(len(HORIZONS_S))
-        self.nll = np.zeros(len(HORIZONS_S))
+        self.per_target: list[tuple[np.ndarray, ...]] = []  # (episode keys (T, 2), squared errors, NLLs (T, H))
         self.targets = 0
         self.samples = 0
         self.min_ade = self.min_fde = self.correct = 0.0
@@ -94,9 +99,10 @@ class MetricSums:
         rows = torch.arange(len(best))
         best_mean = mean[rows, best]
         err = torch.linalg.vector_norm(best_mean - truth.future, dim=-1)
-        self.sq += (err[:, ROUGH_FRAME_INDEX] ** 2).sum(0).numpy()
         nll = mixture_nll(mean, out["sigma"][0], out["rho"][0], logp, truth.future)
-        self.nll += nll[:, ROUGH_FRAME_INDEX].sum(0).numpy()
+        self.per_target.append((np.stack([meta["source"], meta["episode_seed"]], -1),
+                                (err[:, ROUGH_FRAME_INDEX] ** 2).numpy().astype(np.float64),
+                                nll[:, ROUGH_FRAME_INDEX].numpy().astype(np.float64)))
         mode_err = torch.linalg.vector_norm(mean - truth.future[:, None], dim=-1)  # (T, 6, 25)
         self.min_ade += mode_err.mean(-1).min(-1).values.sum().item()
         self.min_fde += mode_err[..., -1].min(-1).values.sum().item()
@@ -153,20 +159,113 @@ class MetricSums:
                            cf_true_difference_reactive_m=float(size[reactive].mean()))
         return out
 
+    def per_episode(self) -> dict:
+        """Per episode (source file index, episode seed): its targets and their summed squared errors and NLLs."""
+        keys, sq, nll = (np.concatenate(parts) for parts in zip(*self.per_target))
+        episodes, which = np.unique(keys, axis=0, return_inverse=True)
+        which = which.ravel()
+        sums = np.zeros((2, len(episodes), len(HORIZONS_S)))
+        np.add.at(sums[0], which, sq)
+        np.add.at(sums[1], which, nll)
+        return {"source": episodes[:, 0].tolist(), "episode_seed": episodes[:, 1].tolist(),
+                "targets": np.bincount(which, minlength=len(episodes)).tolist(),
+                "sq_error_m2": sums[0].tolist(), "nll_sum": sums[1].tolist()}
+
     def result(self) -> dict:
         n = max(self.targets, 1)
+        episodes = self.per_episode()
+        figures = pooled_figures(*(np.asarray(episodes[k]).sum(0) for k in ("sq_error_m2", "nll_sum", "targets")))
         return {
             "n_samples": self.samples,
             "n_targets": self.targets,
             "horizons_s": HORIZONS_S,
-            "rmse_m": np.sqrt(self.sq / n).tolist(),
-            "nll": (self.nll / n).tolist(),
+            "rmse_m": figures["rmse_m"].tolist(),
+            "nll": figures["nll"].tolist(),
             "min_ade_m": self.min_ade / n,
             "min_fde_m": self.min_fde / n,
             "maneuver_accuracy": self.correct / n,
             **self.lateral(),
             **self.counterfactual(),
+            "per_episode": episodes,
         }
+
+
+def pooled_figures(sq: np.ndarray, nll: np.ndarray, targets: np.ndarray) -> dict[str, np.ndarray]:
+    """RMSE and NLL per horizon and on average over the horizons from sums over targets.
+
+    ``sq``, ``nll``: summed squared errors and NLLs (..., H); ``targets``: their counts (...). RMSE
+    is the root of the pooled mean square, not a mean of per-episode RMSEs.
+    """
+    n = np.asarray(targets, np.float64)[..., None]
+    rmse, nll = np.sqrt(sq / n), nll / n
+    return {"rmse_m": rmse, "rmse_avg_m": rmse.mean(-1), "nll": nll, "nll_avg": nll.mean(-1)}
+
+
+def _episode_sums(result: dict) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray, np.ndarray]:
+    e = result["per_episode"]
+    return (list(zip(e["source"], e["episode_seed"])), np.asarray(e["sq_error_m2"], np.float64),
+            np.asarray(e["nll_sum"], np.float64), np.asarray(e["targets"], np.int64))
+
+
+def episode_resamples(episodes: int) -> np.ndarray:
+    """(BOOTSTRAP_RESAMPLES, episodes) how often each episode is drawn, with replacement, in each resample."""
+    draws = np.random.default_rng(BOOTSTRAP_SEED).integers(0, episodes, size=(BOOTSTRAP_RESAMPLES, episodes))
+    flat = (np.arange(BOOTSTRAP_RESAMPLES)[:, None] * episodes + draws).ravel()
+    return np.bincount(flat, minlength=BOOTSTRAP_RESAMPLES * episodes).reshape(BOOTSTRAP_RESAMPLES, episodes)
+
+
+def paired_bootstrap(a: dict, b: dict) -> dict:
+    """``a`` minus ``b`` (two ``evaluate`` results on the same targets) for each of ``pooled_figures``'.
+
+    Each figure: ``{"diff": a - b on all episodes, "ci95": [low, high]}``, the percentile bootstrap
+    95 % interval over episodes: episodes are drawn with replacement, the same draw for both models,
+    and each resample's figures are recomputed from its summed errors. ``ci95`` is null with fewer
+    than 2 episodes.
+    """
+    keys_a, *sums_a = _episode_sums(a)
+    keys_b, *sums_b = _episode_sums(b)
+    if keys_a != keys_b or not np.array_equal(sums_a[2], sums_b[2]):
+        raise ValueError("the two evaluations are not on the same episodes and targets; evaluate both models "
+                         "on the same data file(s)")
+    diff = {k: v - pooled_figures(*(s.sum(0) for s in sums_b))[k]
+            for k, v in pooled_figures(*(s.sum(0) for s in sums_a)).items()}
+    out = {k: {"diff": v.tolist(), "ci95": None} for k, v in diff.items()}
+    if len(keys_a) < 2:
+        return out
+    counts = episode_resamples(len(keys_a))
+    fa, fb = (pooled_figures(counts @ sq, counts @ nll, counts @ n) for sq, nll, n in (sums_a, sums_b))
+    for k in out:
+        low, high = np.percentile(fa[k] - fb[k], [2.5, 97.5], axis=0)
+        out[k]["ci95"] = [low.tolist(), high.tolist()]
+    return out
+
+
+def is_tie(difference: dict, index: int | None = None) -> bool | None:
+    """Whether a ``paired_bootstrap`` figure's interval contains 0 (``index``: the horizon of a per-horizon one)."""
+    if difference["ci95"] is None:
+        return None
+    low, high = (v if index is None else v[index] for v in difference["ci95"])
+    return low <= 0 <= high
+
+
+def difference_cell(difference: dict, index: int | None = None) -> str:
+    """"diff [low, high]", with "tie" where the interval contains 0; "diff (no CI)" for a single episode."""
+    pick = (lambda v: v) if index is None else (lambda v: v[index])  # noqa: E731
+    diff = f"{pick(difference['diff']):+.2f}"
+    if difference["ci95"] is None:
+        return f"{diff} (no CI)"
+    low, high = (pick(v) for v in difference["ci95"])
+    return f"{diff} [{low:+.2f}, {high:+.2f}]" + (" tie" if is_tie(difference, index) else "")
+
+
+def difference_table(differences: dict) -> str:
+    """A ``paired_bootstrap`` result as a two-column table: every figure, per horizon and on average."""
+    lines = ["| figure | difference [95 % CI] |", "|---|---|"]
+    for name, per_horizon, average in (("RMSE", "rmse_m", "rmse_avg_m"), ("NLL", "nll", "nll_avg")):
+        lines += [f"| {name} {h:g} s | {difference_cell(differences[per_horizon], i)} |"
+                  for i, h in enumerate(HORIZONS_S)]
+        lines.append(f"| {name} avg | {difference_cell(differences[average])} |")
+    return "\n".join(lines)
 
 
 def evaluate(model: ConditionalNet | Predictor, arrays: dict[str, np.ndarray], rough: bool,
@@ -186,7 +285,8 @@ def evaluate(model: ConditionalNet | Predictor, arrays: dict[str, np.ndarray], r
         sample = idx[inp.target_scene.numpy()]
         meta = {"branch": arrays["branch"][sample], "branch_crashed": arrays["branch_crashed"][sample],
                 "group": arrays["group"][sample], "source": arrays.get("source", np.zeros(n, np.int64))[sample],
-                "agent_id": arrays["agent_id"][sample, inp.target_agent.numpy()]}
+                "agent_id": arrays["agent_id"][sample, inp.target_agent.numpy()],
+                "episode_seed": arrays["episode_seed"][sample]}
         sums.update(outputs(model, arrays, idx, inp), truth, meta)
         sums.samples += len(idx)
     if sums.targets == 0:

@@ -35,7 +35,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from citsim.open_loop_metrics import markdown_table  # noqa: E402
+from citsim.open_loop_metrics import HORIZONS_S, difference_cell, markdown_table, paired_bootstrap  # noqa: E402
 from citsim.training.config import load_config  # noqa: E402
 
 CITSIM = [sys.executable, "-m", "citsim"]
@@ -58,6 +58,9 @@ SCENARIOS = {
 }
 HELD_OUT = ("highway_congested",)
 SHIPPED = ("cit", "cit_v5", "pip", "cslstm")
+# the issue's goals: cit against each of these at every horizon (RMSE), and on average (RMSE, NLL)
+PER_HORIZON_BASELINES = ("cv", "cslstm")
+AVERAGE_BASELINES = ("pip",)
 
 
 def data_file(split: str, scenario: str) -> Path:
@@ -141,6 +144,34 @@ def readme_table(results: list[dict], plan: str = "rough") -> str:
     return "\n".join(lines)
 
 
+def difference_tables(results: list[dict], plan: str = "rough", model: str = "cit") -> str:
+    """``model`` minus each baseline per scenario, "diff [95 % CI]" paired over the test episodes, "tie" where it holds 0.
+
+    First RMSE at every horizon against PER_HORIZON_BASELINES, then average RMSE and NLL against
+    AVERAGE_BASELINES (``citsim.open_loop_metrics.paired_bootstrap``); pairs not evaluated are left out.
+    """
+    by_scenario: dict[str, dict[str, dict]] = {}
+    for r in results:
+        if r["plan"] == plan:
+            by_scenario.setdefault(r["scenario"], {})[r["model"]] = r
+    per_horizon = ["| scenario | difference | " + " | ".join(f"RMSE {h:g} s" for h in HORIZONS_S) + " |",
+                   "|" + " --- |" * (2 + len(HORIZONS_S))]
+    average = ["| scenario | difference | RMSE avg | NLL avg |", "|" + " --- |" * 4]
+    for scenario, models in by_scenario.items():
+        if model not in models:
+            continue
+        name = scenario + (" (held out)" if models[model]["held_out"] else "")
+        for base in (b for b in PER_HORIZON_BASELINES if b in models):
+            d = paired_bootstrap(models[model], models[base])["rmse_m"]
+            per_horizon.append(f"| {name} | {model} - {base} | "
+                               + " | ".join(difference_cell(d, i) for i in range(len(HORIZONS_S))) + " |")
+        for base in (b for b in AVERAGE_BASELINES if b in models):
+            d = paired_bootstrap(models[model], models[base])
+            average.append(f"| {name} | {model} - {base} | {difference_cell(d['rmse_avg_m'])} "
+                           f"| {difference_cell(d['nll_avg'])} |")
+    return "\n".join(per_horizon) + "\n\n" + "\n".join(average)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("step", choices=("collect", "train", "eval", "table"))
@@ -162,7 +193,12 @@ def main() -> int:
         return 0
     stem = results_stem(args.split, args.shipped, args.tag)
     if args.step == "table":
-        print(readme_table(json.loads((RESULTS / f"{stem}.json").read_text())))
+        results = json.loads((RESULTS / f"{stem}.json").read_text())
+        print(readme_table(results) + "\n", flush=True)
+        if not all("per_episode" in r for r in results):
+            sys.exit(f"{RESULTS / stem}.json: no per-episode sums (evaluated before they existed); run the eval "
+                     f"step again for the difference tables")
+        print(difference_tables(results))
         return 0
     models = ["cv", *(SHIPPED if args.shipped else args.models)]
     modes = {"both": (False, True), "rough": (True,), "full": (False,)}[args.plans]
@@ -177,6 +213,8 @@ def main() -> int:
     (RESULTS / f"{stem}.json").write_text(json.dumps(results, indent=2) + "\n")
     tables = [f"## {s}{' (held out of training)' if s in HELD_OUT else ''}\n\n"
               + markdown_table([r for r in results if r["scenario"] == s]) for s in scenarios(args.split)]
+    tables.append("## Differences (rough plans), paired bootstrap 95 % intervals over episodes\n\n"
+                  + difference_tables(results))
     (RESULTS / f"{stem}.md").write_text(f"{args.split} split, one file per scenario\n\n" + "\n\n".join(tables) + "\n")
     return 0
 

@@ -20,6 +20,7 @@ COMMANDS = {
     "collect": "citsim.app.commands.collect",
     "train": "citsim.app.commands.train",
     "eval": "citsim.app.commands.eval",
+    "compare": "citsim.app.commands.compare",
     "convert": "citsim.app.commands.convert",
     "view": "citsim.app.commands.view",
     "bench": "citsim.app.commands.bench",

@@ -1,0 +1,60 @@
+"""experiments/predictors.py's difference tables: CiT minus each baseline with paired bootstrap intervals."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+import experiments.predictors as predictors
+from citsim.training.synthetic import synthetic_samples
+from envs.dataset import DatasetWriter, sample_fields
+
+
+def evaluation(model: str, rmse_per_episode: list[float], nll_per_target: float, scenario: str = "merge") -> dict:
+    """An eval result with one target per episode, whose error is the same at every horizon."""
+    n = len(rmse_per_episode)
+    return {"model": model, "plan": "rough", "scenario": scenario, "held_out": False,
+            "per_episode": {"source": [0] * n, "episode_seed": list(range(3000, 3000 + n)), "targets": [1] * n,
+                            "sq_error_m2": [[e ** 2] * 5 for e in rmse_per_episode],
+                            "nll_sum": [[nll_per_target] * 5] * n}}
+
+
+def test_difference_tables_call_a_difference_whose_interval_holds_zero_a_tie():
+    results = [evaluation("cv", [3.0, 4.0, 5.0, 4.0], 3.0), evaluation("cslstm", [2.0, 2.5, 4.0, 2.5], 2.0),
+               evaluation("pip", [1.0, 3.2, 2.8, 3.0], 2.0), evaluation("cit", [2.0, 3.0, 3.0, 3.0], 1.0),
+               {**evaluation("cit", [9.0] * 4, 0.0), "plan": "full"}]
+    per_horizon, average = predictors.difference_tables(results).split("\n\n")
+    rows = {line.split(" | ")[1]: line for line in per_horizon.splitlines()[2:]}
+    assert set(rows) == {"cit - cv", "cit - cslstm"}
+    # better in every episode: the interval lies below 0
+    assert " tie" not in rows["cit - cv"] and rows["cit - cv"].count(" [-") == 5
+    assert "tie" in rows["cit - cslstm"]  # better in two episodes, worse in one
+    pip = average.splitlines()[2]
+    assert pip.startswith("| merge | cit - pip | ") and pip.count("tie") == 1  # RMSE ties, NLL does not
+    assert "| -1.00 [-1.00, -1.00] |" in pip  # NLL 1 against 2 in every episode
+
+
+@pytest.mark.slow
+def test_eval_and_table_steps_run_end_to_end(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(predictors, "DATA", tmp_path / "data")
+    monkeypatch.setattr(predictors, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(predictors, "SCENARIOS", {"merge": ("merge", 0.0, 0, {"train": 1, "val": 0, "test": 1})})
+    monkeypatch.setattr(predictors, "SHIPPED", ("cit", "pip", "cslstm"))
+    (tmp_path / "data").mkdir()
+    for split, seed in (("train", 1000), ("test", 3000)):
+        d = synthetic_samples(6, seed=seed, max_agents=6)
+        d["episode_seed"][:] = seed + np.arange(6) // 2
+        with DatasetWriter(predictors.data_file(split, "merge"), sample_fields(6)) as w:
+            w.append(d)
+    for step in ("eval", "table"):
+        monkeypatch.setattr(sys, "argv", ["predictors.py", step, "--split", "test", "--shipped", "--plans", "rough"])
+        assert predictors.main() == 0
+    table = capsys.readouterr().out
+    for row in ("| merge | cit - cv | ", "| merge | cit - cslstm | ", "| merge | cit - pip | "):
+        assert row in table
+    results = json.loads((tmp_path / "results" / "predictors_test_shipped.json").read_text())
+    assert [r["per_episode"]["episode_seed"] for r in results] == [[3000, 3001, 3002]] * 4
+    assert "cit - pip" in (tmp_path / "results" / "predictors_test_shipped.md").read_text()
