@@ -145,7 +145,7 @@ def readme_table(results: list[dict], plan: str = "rough") -> str:
 
 
 def difference_tables(results: list[dict], plan: str = "rough", model: str = "cit") -> str:
-    """``model`` minus each baseline per scenario, "diff [95 % CI]" paired over the test episodes, "tie" where it holds 0.
+    """``model`` minus each baseline per scenario: "diff [95 % CI]" paired over episodes, "tie" where it holds 0.
 
     First RMSE at every horizon against PER_HORIZON_BASELINES, then average RMSE and NLL against
     AVERAGE_BASELINES (``citsim.open_loop_metrics.paired_bootstrap``); pairs not evaluated are left out.

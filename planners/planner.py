@@ -124,7 +124,8 @@ class Planner:
         lane_y, offroad, route = road_inputs(self.layout, refined.position, proposals.target_lane, ego.length,
                                              self._goal_lanes)
         values, shape = self.cost.inputs(scene, refined.position, ego.velocity, ego.acceleration, prediction, lane_y,
-                                         offroad, route, self.desired_speed, self.config.proposal.speed_limit_mps)
+                                         offroad, route, self.desired_speed, self.config.proposal.speed_limit_mps,
+                                         self.layout.lane_width)
         return self.cost.evaluate(values, shape, len(proposals))
 
     def _choose(self, decision: Decision) -> None:

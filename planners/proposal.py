@@ -29,7 +29,7 @@ CATALOGUE = (
     ("left", "accelerate"), ("right", "accelerate"), ("left", "hold"), ("right", "hold"),
 )
 FRAME_TIMES = np.arange(1, FUTURE_FRAMES + 1) * FRAME_DT  # 0.2 .. 5.0 s
-ADJACENT_TOLERANCE_M = 0.5  # two lanes are neighbours where their centres are 4 m +- this apart
+ADJACENT_TOLERANCE_M = 0.5  # two lanes are neighbours where their centres are a lane width +- this apart
 
 
 @dataclass(frozen=True)

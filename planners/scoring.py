@@ -22,8 +22,9 @@ Terms (per candidate):
 - progress, speed: distance covered (up to the desired speed's), shortfall
   below the desired speed, excess over the limit;
 - comfort: accelerations and jerks, heavily above nuPlan's comfort bounds;
-- lane, road, route: distance from the target lane's centre, frames off the
-  drivable road, lanes between the final lane and the goal lanes.
+- lane, road, route: distance from the target lane's centre (in half lane
+  widths of the road), frames off the drivable road, lanes between the final
+  lane and the goal lanes.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from citsim.predictors.base import NUM_MODES, Prediction
-from envs.road import LANE_WIDTH, RoadLayout
+from envs.road import RoadLayout
 from envs.scene import FRAME_DT, FUTURE_FRAMES, Scene
 from planners.config import CostConfig
 
@@ -121,9 +122,10 @@ class CostModel:
         ROUTE = ca.MX.sym("route", k, 1)
         START = ca.MX.sym("start", 1, 4)  # ego vx, vy, ax, ay now
         SPEED = ca.MX.sym("speed", 1, 2)  # desired speed, speed limit
-        inputs = [X, Y, START, MX, MY, SX, SY, VO, W, HL, HW, LANE_Y, OFFROAD, ROUTE, SPEED]
+        LANE_W = ca.MX.sym("lane_width", 1, 1)  # the road's, m
+        inputs = [X, Y, START, MX, MY, SX, SY, VO, W, HL, HW, LANE_Y, OFFROAD, ROUTE, SPEED, LANE_W]
         names = ["x", "y", "start", "mean_x", "mean_y", "sigma_x", "sigma_y", "vel_x", "weight", "half_length",
-                 "half_width", "lane_y", "offroad", "route", "speed"]
+                 "half_width", "lane_y", "offroad", "route", "speed", "lane_width"]
 
         spread = ca.DM(sp.kron(sp.eye(k), np.ones((n * m, 1)), format="csc"))  # (rows, K): candidate -> rows
         by_vehicle = ca.DM(sp.kron(sp.eye(k * n), np.ones((1, m)), format="csc"))  # (K*N, rows)
@@ -175,7 +177,7 @@ class CostModel:
             + _relu(ca.fabs(ay) - b["max_lat_acc"]) ** 2 + 0.1 * _relu(ca.fabs(jx) - b["max_lon_jerk"]) ** 2
         comfort = ca.sum2(smooth + 2 * violation) / f
         ramp = ca.DM(np.arange(1, f + 1) / f).T
-        lane = ca.sum2(ca.repmat(ramp, k, 1) * ((Y - LANE_Y) / (LANE_WIDTH / 2)) ** 2) / f
+        lane = ca.sum2(ca.repmat(ramp, k, 1) * ((Y - LANE_Y) / (LANE_W / 2)) ** 2) / f
         road = ca.sum2(OFFROAD) / f
         terms = ca.horzcat(discounted_risk, ttc, progress, shortfall + 4 * excess, comfort, lane, road, ROUTE)
         weights = ca.DM([[getattr(w, t) for t in TERMS]])
@@ -188,10 +190,11 @@ class CostModel:
 
     def inputs(self, scene: Scene, positions: np.ndarray, velocity0: np.ndarray, acceleration0: np.ndarray,
                prediction: Prediction, lane_y: np.ndarray, offroad: np.ndarray, route: np.ndarray,
-               desired_speed: float, speed_limit: float) -> tuple[list[np.ndarray], tuple[int, int]]:
+               desired_speed: float, speed_limit: float, lane_width: float) -> tuple[list[np.ndarray], tuple[int, int]]:
         """Numeric inputs of the cost Functions, padded; returns them and their (vehicles, modes) shape.
 
-        ``positions`` (K, F, 2), ``lane_y`` (K, F) world; ``prediction`` relative to ``scene.origin``.
+        ``positions`` (K, F, 2), ``lane_y`` (K, F) world; ``prediction`` relative to ``scene.origin``;
+        ``lane_width``: the road's (``RoadLayout.lane_width``), the lane term's unit.
         """
         kk, f = len(positions), FUTURE_FRAMES
         k = self.max_candidates
@@ -229,7 +232,7 @@ class CostModel:
         values = [pad_k(rel[..., 0], 0.0), pad_k(rel[..., 1], 0.0), start, *flat,
                   weight.reshape(rows, 1), half_len.reshape(rows, 1), half_wid.reshape(rows, 1),
                   pad_k(lane_y - scene.origin[1], 0.0), pad_k(offroad, 0.0), pad_k(route[:, None], 0.0),
-                  np.array([[desired_speed, speed_limit]])]
+                  np.array([[desired_speed, speed_limit]]), np.array([[lane_width]])]
         return values, (n, m)
 
     def evaluate(self, values: list[np.ndarray], shape: tuple[int, int], count: int) -> Scores:

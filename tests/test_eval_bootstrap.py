@@ -24,7 +24,7 @@ def three_episodes() -> dict[str, np.ndarray]:
 
 
 def result(episodes: list[tuple[float, float, int]]) -> dict:
-    """An evaluation's per-episode block from (squared error sum, NLL sum, targets) per episode, same at every horizon."""
+    """An eval result's per-episode block from (squared error sum, NLL sum, targets) per episode, at every horizon."""
     return {"per_episode": {"source": [0] * len(episodes), "episode_seed": list(range(len(episodes))),
                             "targets": [n for *_, n in episodes],
                             "sq_error_m2": [[sq] * 5 for sq, _, _ in episodes],

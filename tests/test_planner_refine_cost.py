@@ -89,7 +89,7 @@ def cost_of(model: CostModel, lateral_m: float, ahead_m: float, other_speed: flo
     positions = np.stack([EGO_X + 20.0 * FRAME_TIMES, np.full(FUTURE_FRAMES, 4.0)], axis=1)[None]
     pred = straight_prediction(1, lateral_m, ahead_m, other_speed)
     values, shape = model.inputs(sc, positions, np.array([20.0, 0.0]), np.zeros(2), pred,
-                             np.full((1, FUTURE_FRAMES), 4.0), np.zeros((1, FUTURE_FRAMES)), np.zeros(1), 20.0, 35.0)
+                             np.full((1, FUTURE_FRAMES), 4.0), np.zeros((1, FUTURE_FRAMES)), np.zeros(1), 20.0, 35.0, 4.0)
     return model, values, shape
 
 
