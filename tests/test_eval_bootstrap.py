@@ -98,3 +98,16 @@ def test_compare_command_reads_two_eval_outputs(tmp_path, capsys):
     assert doc["episodes"] == 3 and doc["rmse_m"]["ci95"] == [[0.0] * 5, [0.0] * 5]  # cv ignores the plan
     assert main(["compare", str(outputs[1]), str(outputs[0])]) == 0
     assert "| RMSE 5 s | +0.00 [+0.00, +0.00] tie |" in capsys.readouterr().out
+
+
+def test_compare_command_names_the_file_it_cannot_use(tmp_path, capsys):
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps({"model": "cv", "plan": "full", "rmse_m": [1.0] * 5}))
+    assert main(["compare", str(old), str(old)]) == 2
+    assert f"{old}: no per_episode" in capsys.readouterr().err
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"model": "cv", "plan": "full", **result([(1.0, 1.0, 2), (1.0, 1.0, 2)])}))
+    mine = tmp_path / "mine.json"
+    mine.write_text(json.dumps({"model": "cit", "plan": "full", **result([(1.0, 1.0, 2), (1.0, 1.0, 3)])}))
+    assert main(["compare", str(mine), str(other)]) == 2
+    assert "not on the same episodes" in capsys.readouterr().err
