@@ -215,7 +215,7 @@ def episode_resamples(episodes: int) -> np.ndarray:
 
 
 def paired_bootstrap(a: dict, b: dict) -> dict:
-    """``a`` minus ``b`` (two ``evaluate`` results on the same targets) for each of ``pooled_figures``'.
+    """``a`` minus ``b`` (two ``evaluate`` results on the same targets) in each figure of ``pooled_figures``.
 
     Each figure: ``{"diff": a - b on all episodes, "ci95": [low, high]}``, the percentile bootstrap
     95 % interval over episodes: episodes are drawn with replacement, the same draw for both models,
@@ -227,9 +227,8 @@ def paired_bootstrap(a: dict, b: dict) -> dict:
     if keys_a != keys_b or not np.array_equal(sums_a[2], sums_b[2]):
         raise ValueError("the two evaluations are not on the same episodes and targets; evaluate both models "
                          "on the same data file(s)")
-    diff = {k: v - pooled_figures(*(s.sum(0) for s in sums_b))[k]
-            for k, v in pooled_figures(*(s.sum(0) for s in sums_a)).items()}
-    out = {k: {"diff": v.tolist(), "ci95": None} for k, v in diff.items()}
+    whole_a, whole_b = (pooled_figures(*(s.sum(0) for s in sums)) for sums in (sums_a, sums_b))
+    out = {k: {"diff": (whole_a[k] - whole_b[k]).tolist(), "ci95": None} for k in whole_a}
     if len(keys_a) < 2:
         return out
     counts = episode_resamples(len(keys_a))
@@ -245,16 +244,18 @@ def is_tie(difference: dict, index: int | None = None) -> bool | None:
     if difference["ci95"] is None:
         return None
     low, high = (v if index is None else v[index] for v in difference["ci95"])
-    return low <= 0 <= high
+    return bool(low <= 0 <= high)
 
 
 def difference_cell(difference: dict, index: int | None = None) -> str:
     """"diff [low, high]", with "tie" where the interval contains 0; "diff (no CI)" for a single episode."""
-    pick = (lambda v: v) if index is None else (lambda v: v[index])  # noqa: E731
-    diff = f"{pick(difference['diff']):+.2f}"
+    def at(values):
+        return values if index is None else values[index]
+
+    diff = f"{at(difference['diff']):+.2f}"
     if difference["ci95"] is None:
         return f"{diff} (no CI)"
-    low, high = (pick(v) for v in difference["ci95"])
+    low, high = (at(v) for v in difference["ci95"])
     return f"{diff} [{low:+.2f}, {high:+.2f}]" + (" tie" if is_tie(difference, index) else "")
 
 

@@ -21,7 +21,9 @@ Steps (each skips outputs that exist; training resumes unfinished runs):
    rough (coarse-candidate) plan, crashed samples excluded; lateral_ce_prior from the training files.
    Selection uses ``--split val`` only; the test split is read once per reported model. Results go
    to experiments/results/predictors_{split}[_shipped][_TAG].json and .md.
-4. ``table``: the README's compact tables (rough plans) from those results.
+4. ``table``: the README's compact tables (rough plans) from those results, and CiT's differences to
+   cv and CS-LSTM (RMSE per horizon) and to PiP (average RMSE and NLL) per scenario with paired
+   bootstrap 95 % intervals over the episodes (``docs/open_loop_metrics.md``); "tie" where one holds 0.
 """
 
 from __future__ import annotations
