@@ -56,17 +56,18 @@ VARIANTS = ROOT / "experiments" / "scenarios" / "variants"
 SPLITS = {"train": 1000, "val": 2000, "test": 3000}  # first episode seed
 NOISE_M = 0.1  # history position noise of the variant sets
 # scenario -> (scenario argument, history noise in m, counterfactual branches, episodes per split);
-# a split of 0 episodes is not collected. Sized for this shared 2-core machine.
+# a split of 0 episodes is not collected. Sized for this shared 2-core machine; the test sets hold at least
+# 10 episodes each, as the paired bootstrap resamples episodes.
 SCENARIOS = {
-    "merge": ("merge", 0.0, 3, {"train": 24, "val": 4, "test": 10}),
-    "highway": ("highway", 0.0, 1, {"train": 6, "val": 2, "test": 4}),
-    "exit": ("exit", 0.0, 1, {"train": 6, "val": 2, "test": 4}),
-    "merge_interactive": ("merge_interactive", 0.0, 3, {"train": 12, "val": 2, "test": 4}),
+    "merge": ("merge", 0.0, 3, {"train": 24, "val": 4, "test": 20}),
+    "highway": ("highway", 0.0, 1, {"train": 6, "val": 2, "test": 12}),
+    "exit": ("exit", 0.0, 1, {"train": 6, "val": 2, "test": 12}),
+    "merge_interactive": ("merge_interactive", 0.0, 3, {"train": 12, "val": 2, "test": 10}),
     "merge_narrow": (str(VARIANTS / "merge_narrow.toml"), NOISE_M, 3, {"train": 8, "val": 2, "test": 0}),
     "highway_narrow": (str(VARIANTS / "highway_narrow.toml"), NOISE_M, 1, {"train": 4, "val": 0, "test": 0}),
-    "highway_weaving": (str(VARIANTS / "highway_weaving.toml"), NOISE_M, 0, {"train": 24, "val": 4, "test": 4}),
+    "highway_weaving": (str(VARIANTS / "highway_weaving.toml"), NOISE_M, 0, {"train": 24, "val": 4, "test": 12}),
     "highway_slow": (str(VARIANTS / "highway_slow.toml"), NOISE_M, 1, {"train": 10, "val": 2, "test": 0}),
-    "highway_congested": (str(VARIANTS / "highway_congested.toml"), NOISE_M, 0, {"train": 0, "val": 0, "test": 4}),
+    "highway_congested": (str(VARIANTS / "highway_congested.toml"), NOISE_M, 0, {"train": 0, "val": 0, "test": 12}),
 }
 HELD_OUT = ("highway_congested",)
 SHIPPED = ("cit", "cit_v5", "pip", "cslstm")
