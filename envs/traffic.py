@@ -165,6 +165,18 @@ def _vary_driver(vehicle: IDMVehicle, factors: np.ndarray) -> None:
     vehicle.LANE_CHANGE_MIN_ACC_GAIN *= factors[5]
 
 
+def _plan_free_route(vehicle: IDMVehicle, destination: str) -> None:
+    """Route the driver to ``destination`` with its lanes left to MOBIL.
+
+    highway-env's route starts with the vehicle's full lane index, and MOBIL
+    refuses every change away from a route's lane: on a road that is one edge
+    long, drivers would keep their spawn lane for good.
+    """
+    vehicle.plan_route_to(destination)
+    start, end, _ = vehicle.route[0]
+    vehicle.route[0] = (start, end, None)
+
+
 class TrafficWindow:
     """Spawns and culls traffic so that the lanes around the ego keep the scenario's density."""
 
@@ -209,7 +221,7 @@ class TrafficWindow:
         vehicle.randomize_behavior()
         if self.scenario.driver_spread:
             _vary_driver(vehicle, np.exp(self.rng.normal(0.0, self.scenario.driver_spread, 6)))
-        vehicle.plan_route_to(self.layout.traffic_destination)
+        _plan_free_route(vehicle, self.layout.traffic_destination)
         vehicle.citsim_id = self._next_id
         vehicle.citsim_behaviour = behaviour
         self._next_id += 1

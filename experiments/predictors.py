@@ -6,28 +6,36 @@
     .venv/bin/python experiments/predictors.py eval --split test --models cit pip cslstm   # once per reported model
     .venv/bin/python experiments/predictors.py eval --split test --shipped                 # citsim/weights/*
     .venv/bin/python experiments/predictors.py table --split test --shipped                # the README's tables
+    .venv/bin/python experiments/predictors.py ship --models cit pip cslstm cit_v5         # runs -> citsim/weights
 
 Steps (each skips outputs that exist; training resumes unfinished runs):
 
 1. ``collect``: ``citsim collect`` the train / validation / test sets (seeds 1000+, 2000+, 3000+;
    counterfactual branches every 2 s, 3 on the merges, 1 elsewhere, where they cost most of the
-   simulation) into data/: the built-in merge, highway and exit, and the training variants of
-   ``experiments/scenarios/variants`` (3.5 and 3.75 m lanes, heterogeneous drivers, 0.1 m position
-   noise on histories). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s on 3.6 m
-   lanes) is collected for the test split only: no model trains or selects on it, it measures transfer.
+   simulation) into data/: the built-in merge, highway, exit and merge_interactive, and the training
+   variants of ``experiments/scenarios/variants`` (3.5-3.75 m lanes, heterogeneous drivers, 0.1 m
+   position noise on histories; eager lane changers for lane-change labels; slow stop-and-go traffic at
+   2-20 m/s). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s, denser, on 3.6 m lanes)
+   is collected for the test split only: no model trains or selects on it, it measures transfer.
 2. ``train``: ``citsim train`` each model's experiments/configs/NAME.toml into runs/predictors/NAME on
    the training files, early-stopping on the validation files.
 3. ``eval``: ``citsim eval`` every model on each scenario's file of one split, with the full and the
    rough (coarse-candidate) plan, crashed samples excluded; lateral_ce_prior from the training files.
    Selection uses ``--split val`` only; the test split is read once per reported model. Results go
    to experiments/results/predictors_{split}[_shipped][_TAG].json and .md.
-4. ``table``: the README's compact tables (rough plans) from those results.
+4. ``table``: the README's compact tables (rough plans) from those results, and CiT's differences to
+   cv and CS-LSTM (RMSE per horizon) and to PiP (average RMSE and NLL) per scenario with paired
+   bootstrap 95 % intervals over the episodes (``docs/open_loop_metrics.md``); "tie" where one holds 0.
+5. ``ship``: copy trained runs into citsim/weights/NAME with their test figures (``eval.json``, from
+   ``eval --split test``) and the record of the data they were trained, selected and tested on
+   (``data.json``: each file's collection metadata).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -35,8 +43,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from citsim.open_loop_metrics import markdown_table  # noqa: E402
+from citsim.open_loop_metrics import HORIZONS_S, difference_cell, markdown_table, paired_bootstrap  # noqa: E402
 from citsim.training.config import load_config  # noqa: E402
+from envs.dataset import DatasetReader  # noqa: E402
 
 CITSIM = [sys.executable, "-m", "citsim"]
 DATA = ROOT / "data"
@@ -47,17 +56,24 @@ VARIANTS = ROOT / "experiments" / "scenarios" / "variants"
 SPLITS = {"train": 1000, "val": 2000, "test": 3000}  # first episode seed
 NOISE_M = 0.1  # history position noise of the variant sets
 # scenario -> (scenario argument, history noise in m, counterfactual branches, episodes per split);
-# a split of 0 episodes is not collected. Sized for this shared 2-core machine.
+# a split of 0 episodes is not collected. Sized for this shared 2-core machine; the test sets hold at least
+# 10 episodes each, as the paired bootstrap resamples episodes.
 SCENARIOS = {
-    "merge": ("merge", 0.0, 3, {"train": 24, "val": 4, "test": 10}),
-    "highway": ("highway", 0.0, 1, {"train": 6, "val": 2, "test": 4}),
-    "exit": ("exit", 0.0, 1, {"train": 6, "val": 2, "test": 4}),
+    "merge": ("merge", 0.0, 3, {"train": 24, "val": 4, "test": 20}),
+    "highway": ("highway", 0.0, 1, {"train": 6, "val": 2, "test": 12}),
+    "exit": ("exit", 0.0, 1, {"train": 6, "val": 2, "test": 12}),
+    "merge_interactive": ("merge_interactive", 0.0, 3, {"train": 12, "val": 2, "test": 10}),
     "merge_narrow": (str(VARIANTS / "merge_narrow.toml"), NOISE_M, 3, {"train": 8, "val": 2, "test": 0}),
     "highway_narrow": (str(VARIANTS / "highway_narrow.toml"), NOISE_M, 1, {"train": 4, "val": 0, "test": 0}),
-    "highway_congested": (str(VARIANTS / "highway_congested.toml"), NOISE_M, 0, {"train": 0, "val": 0, "test": 4}),
+    "highway_weaving": (str(VARIANTS / "highway_weaving.toml"), NOISE_M, 0, {"train": 24, "val": 4, "test": 12}),
+    "highway_slow": (str(VARIANTS / "highway_slow.toml"), NOISE_M, 1, {"train": 10, "val": 2, "test": 0}),
+    "highway_congested": (str(VARIANTS / "highway_congested.toml"), NOISE_M, 0, {"train": 0, "val": 0, "test": 12}),
 }
 HELD_OUT = ("highway_congested",)
 SHIPPED = ("cit", "cit_v5", "pip", "cslstm")
+# the issue's goals: cit against each of these at every horizon (RMSE), and on average (RMSE, NLL)
+PER_HORIZON_BASELINES = ("cv", "cslstm")
+AVERAGE_BASELINES = ("pip",)
 
 
 def data_file(split: str, scenario: str) -> Path:
@@ -118,6 +134,25 @@ def checkpoint(model: str, shipped: bool) -> Path | None:
     return RUNS / model
 
 
+SHIPPED_FILES = ("model.safetensors", "config.json", "train_log.jsonl")
+
+
+def ship(model: str) -> None:
+    """citsim/weights/MODEL from runs/predictors/MODEL, its test-split figures and its data's record."""
+    tested = [r for r in json.loads((RESULTS / f"{results_stem('test', False, '')}.json").read_text())
+              if r["model"] == model]
+    if not tested:
+        raise SystemExit(f"ship: {model} has no test-split results; run `eval --split test --models {model}` first")
+    out = WEIGHTS / model
+    out.mkdir(parents=True, exist_ok=True)
+    for name in SHIPPED_FILES:
+        shutil.copyfile(RUNS / model / name, out / name)
+    (out / "eval.json").write_text(json.dumps(tested, indent=2) + "\n")
+    record = {split: [{"file": data_file(split, s).name, "metadata": DatasetReader(data_file(split, s)).metadata}
+                      for s in scenarios(split)] for split in SPLITS}
+    (out / "data.json").write_text(json.dumps(record, indent=2) + "\n")
+
+
 def results_stem(split: str, shipped: bool, tag: str) -> str:
     return f"predictors_{split}" + ("_shipped" if shipped else "") + (f"_{tag}" if tag else "")
 
@@ -141,9 +176,37 @@ def readme_table(results: list[dict], plan: str = "rough") -> str:
     return "\n".join(lines)
 
 
+def difference_tables(results: list[dict], plan: str = "rough", model: str = "cit") -> str:
+    """``model`` minus each baseline per scenario: "diff [95 % CI]" paired over episodes, "tie" where it holds 0.
+
+    First RMSE at every horizon against PER_HORIZON_BASELINES, then average RMSE and NLL against
+    AVERAGE_BASELINES (``citsim.open_loop_metrics.paired_bootstrap``); pairs not evaluated are left out.
+    """
+    by_scenario: dict[str, dict[str, dict]] = {}
+    for r in results:
+        if r["plan"] == plan:
+            by_scenario.setdefault(r["scenario"], {})[r["model"]] = r
+    per_horizon = ["| scenario | difference | " + " | ".join(f"RMSE {h:g} s" for h in HORIZONS_S) + " |",
+                   "|" + " --- |" * (2 + len(HORIZONS_S))]
+    average = ["| scenario | difference | RMSE avg | NLL avg |", "|" + " --- |" * 4]
+    for scenario, models in by_scenario.items():
+        if model not in models:
+            continue
+        name = scenario + (" (held out)" if models[model]["held_out"] else "")
+        for base in (b for b in PER_HORIZON_BASELINES if b in models):
+            d = paired_bootstrap(models[model], models[base])["rmse_m"]
+            per_horizon.append(f"| {name} | {model} - {base} | "
+                               + " | ".join(difference_cell(d, i) for i in range(len(HORIZONS_S))) + " |")
+        for base in (b for b in AVERAGE_BASELINES if b in models):
+            d = paired_bootstrap(models[model], models[base])
+            average.append(f"| {name} | {model} - {base} | {difference_cell(d['rmse_avg_m'])} "
+                           f"| {difference_cell(d['nll_avg'])} |")
+    return "\n".join(per_horizon) + "\n\n" + "\n".join(average)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("step", choices=("collect", "train", "eval", "table"))
+    parser.add_argument("step", choices=("collect", "train", "eval", "table", "ship"))
     parser.add_argument("--models", nargs="+", default=["cit", "pip", "cslstm"])
     parser.add_argument("--splits", nargs="+", choices=tuple(SPLITS), default=("test", "val", "train"),
                         help="collect: which splits (default: all; two processes may collect different splits)")
@@ -160,9 +223,18 @@ def main() -> int:
         for model in args.models:
             train(model)
         return 0
+    if args.step == "ship":
+        for model in args.models:
+            ship(model)
+        return 0
     stem = results_stem(args.split, args.shipped, args.tag)
     if args.step == "table":
-        print(readme_table(json.loads((RESULTS / f"{stem}.json").read_text())))
+        results = json.loads((RESULTS / f"{stem}.json").read_text())
+        print(readme_table(results) + "\n", flush=True)
+        if not all("per_episode" in r for r in results):
+            sys.exit(f"{RESULTS / stem}.json: no per-episode sums (evaluated before they existed); run the eval "
+                     f"step again for the difference tables")
+        print(difference_tables(results))
         return 0
     models = ["cv", *(SHIPPED if args.shipped else args.models)]
     modes = {"both": (False, True), "rough": (True,), "full": (False,)}[args.plans]
@@ -177,6 +249,8 @@ def main() -> int:
     (RESULTS / f"{stem}.json").write_text(json.dumps(results, indent=2) + "\n")
     tables = [f"## {s}{' (held out of training)' if s in HELD_OUT else ''}\n\n"
               + markdown_table([r for r in results if r["scenario"] == s]) for s in scenarios(args.split)]
+    tables.append("## Differences (rough plans), paired bootstrap 95 % intervals over episodes\n\n"
+                  + difference_tables(results))
     (RESULTS / f"{stem}.md").write_text(f"{args.split} split, one file per scenario\n\n" + "\n\n".join(tables) + "\n")
     return 0
 
