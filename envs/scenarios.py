@@ -311,7 +311,8 @@ def log_scenario(path: Path) -> Scenario:
     return Scenario(
         name=Path(scene.path).stem, road=LOG_ROAD,
         description=f"recorded scene {scene.path}: {len(scene.tracks.ids)} vehicles, {max(lanes)} lanes",
-        duration_s=round(scene.duration_s, 6), vehicles_density=0.0, vehicles_count=len(scene.tracks.ids),
+        duration_s=round(scene.duration_s, 6), vehicles_density=0.0,
+        vehicles_count=int(scene.tracks.mask.sum(axis=0).max()),  # the most its log has on the road at once
         traffic_mix={"idm": 1.0}, traffic_speed_mps=(float(speeds.min()), float(speeds.max())),
         ego_target_speed_mps=max(desired, 1.0), ego_start_speed_mps=start_speed, lanes_count=max(lanes),
         road_length_m=float(np.ptp(scene.sections.bounds)), lane_width_m=float(np.median(np.concatenate(
