@@ -287,10 +287,10 @@ def road_sections(frame: RoadFrame) -> Sections:
     """The road frame's lanelets as straight lane pieces: cut at lanelet ends and where a lane bends."""
     ends = np.unique(np.concatenate([[p[0][0], p[0][-1]] for p in frame.profiles]))
     bounds = [float(ends[0])]
-    for x in ends[1:]:
-        if x - bounds[-1] >= MIN_SECTION_M:
+    for x in ends[1:-1]:
+        if x - bounds[-1] >= MIN_SECTION_M and ends[-1] - x >= MIN_SECTION_M:
             bounds.append(float(x))
-    bounds[-1] = float(ends[-1])
+    bounds.append(float(ends[-1]))
     k = 0
     while k < len(bounds) - 1:
         a, b = bounds[k], bounds[k + 1]
@@ -302,6 +302,9 @@ def road_sections(frame: RoadFrame) -> Sections:
     start, end, width = [], [], []
     for a, b in zip(bounds[:-1], bounds[1:]):
         lanes = sorted(_covering(frame.profiles, a, b), key=lambda p: np.interp(0.5 * (a + b), p[0], p[1]))
+        if not lanes:
+            raise MapError(f"{frame.name}: no lanelet in the reference's direction covers the road from x = {a:.1f} "
+                           f"to {b:.1f} m (the road must be one piece)")
         kept = []
         for s, y, half in lanes:  # overlapping lanelets (a lane drawn twice) make one lane
             if not kept or np.interp(0.5 * (a + b), s, y) - np.interp(0.5 * (a + b), *kept[-1][:2]) > \

@@ -6,9 +6,9 @@ widths of the map's lanelets, so a lane id is the citsim lane number.
 Traffic: ``replay`` plays every recorded vehicle back from its log
 (``envs.replay.ReplayTraffic``, interpolated at every simulation tick);
 ``reactive`` is nuPlan's reactive agents: each vehicle enters at its
-logged state when its log starts, then drives by IDM (highway-env's, its
-desired speed its highest recorded speed) along the lanes its log drove
-(at each position along the road, the lane its log held there).
+logged state when its log starts, then drives by IDM (``LogDriver``) along
+the lanes its log drove (at each position along the road, the lane its log
+held a little ahead).
 """
 
 from __future__ import annotations
