@@ -324,5 +324,5 @@ def describe_builtins() -> list[str]:
             for s in BUILTINS.values()]
 
 
-__all__ = ["BEHAVIOURS", "BUILTINS", "INTERACTIVE", "LOG_ROAD", "MERGING_ROADS", "PLATOON_BEHAVIOURS", "Scenario", "ScenarioError",
-           "builtin", "describe_builtins", "load_scenario", "log_scenario", "scenario_from_table"]
+__all__ = ["BEHAVIOURS", "BUILTINS", "INTERACTIVE", "LOG_ROAD", "MERGING_ROADS", "PLATOON_BEHAVIOURS", "Scenario",
+           "ScenarioError", "builtin", "describe_builtins", "load_scenario", "log_scenario", "scenario_from_table"]

@@ -120,7 +120,8 @@ def planning_problem(duration_s: float, goal_s: tuple[float, float], ego_speed: 
                            acceleration=0.0, yaw_rate=0.0, slip_angle=0.0)
     s = np.linspace(*goal_s, 5)
     outline = np.concatenate([to_map(s, np.full(5, EDGES[0])), to_map(s[::-1], np.full(5, EDGES[-1]))])
-    goal = CustomState(time_step=Interval(0, int(round(duration_s / DT))), position=PolygonOccupancy(shapely.Polygon(outline)))
+    goal = CustomState(time_step=Interval(0, int(round(duration_s / DT))),
+                       position=PolygonOccupancy(shapely.Polygon(outline)))
     return PlanningProblem(1, initial, GoalRegion([goal]))
 
 

@@ -31,7 +31,8 @@ def logged(path: dict, time_s: float) -> tuple[np.ndarray, float]:
     """A vehicle's map position and speed in the file at ``time_s`` (its 0.1 s steps, linear between)."""
     t = (path["first"] + np.arange(len(path["s"]))) * 0.1
     xy, _, speed = map_motion(path["s"], path["y"], 0.1)
-    return np.array([np.interp(time_s, t, xy[:, 0]), np.interp(time_s, t, xy[:, 1])]), float(np.interp(time_s, t, speed))
+    position = np.array([np.interp(time_s, t, xy[:, 0]), np.interp(time_s, t, xy[:, 1])])
+    return position, float(np.interp(time_s, t, speed))
 
 
 def test_the_road_and_ego_come_from_the_file(scene):

@@ -31,7 +31,7 @@ class SuiteError(ValueError):
 @dataclass(frozen=True)
 class Suite:
     name: str
-    scenarios: tuple[str, ...]  # built-in names, scenario TOML files or CommonRoad .xml files (a folder: its .xml files)
+    scenarios: tuple[str, ...]  # built-in names, scenario TOML files or CommonRoad .xml files (folders expanded)
     planners: tuple[str, ...]  # items of planners.registry.resolve_planner: NAME, LABEL=MODULE:NAME or LABEL=DIR
     config: str | None = None  # planner config TOML shared by every planner (None: the defaults)
     episodes: int = 10
