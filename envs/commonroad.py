@@ -30,7 +30,7 @@ class CommonRoadError(ValueError):
     """A CommonRoad file that cannot be read or used; the message names the file and the element."""
 
 
-def module(name: str):
+def _module(name: str):
     try:
         return importlib.import_module(name)
     except ImportError:
@@ -57,7 +57,7 @@ def _check_references(path: Path) -> None:
 def open_file(path: Path):
     """(scenario, planning problem set) of a CommonRoad XML file."""
     path = Path(path)
-    reader = module("commonroad.common.file_reader")
+    reader = _module("commonroad.common.file_reader")
     _check_references(path)
     try:
         return reader.CommonRoadFileReader(str(path)).open()
@@ -67,7 +67,7 @@ def open_file(path: Path):
 
 def road_lanelets(scenario) -> list[Lanelet]:
     """The scenario's lanelets that are road (bounds turned to run the same way)."""
-    lanelet_type = module("commonroad.common.common_lanelet").LaneletType
+    lanelet_type = _module("commonroad.common.common_lanelet").LaneletType
     not_roads = {lanelet_type(v) for v in NOT_ROADS}
     return [oriented(l.lanelet_id, l.left_vertices, l.right_vertices)
             for l in scenario.lanelet_network.lanelets if not (l.lanelet_type or set()) & not_roads]
@@ -89,8 +89,8 @@ class VehicleRows:
 
 def vehicle_rows(path: Path, scenario, warn: Warn) -> VehicleRows:
     """The road vehicles' recorded states (initial state and trajectory); others left out with a warning."""
-    obstacle_type = module("commonroad.scenario.obstacle").ObstacleType
-    rectangle = module("commonroad.geometry.obstacle_shapes.rect_obstacle_shape").RectObstacleShape
+    obstacle_type = _module("commonroad.scenario.obstacle").ObstacleType
+    rectangle = _module("commonroad.geometry.obstacle_shapes.rect_obstacle_shape").RectObstacleShape
     kept = {obstacle_type(v) for v in VEHICLE_TYPES}
     columns: dict[str, list] = {k: [] for k in ("vehicle", "time", "xy", "orientation", "speed", "length", "width")}
     left_out = 0
@@ -155,7 +155,7 @@ def _interval(value, scale: float = 1.0) -> tuple[float, float]:
 
 def planning_problem(path: Path, scenario, problems) -> Problem:
     """The file's planning problem (the lowest id if it has several)."""
-    shapely = module("shapely")
+    shapely = _module("shapely")
     if not problems.planning_problem_dict:
         raise CommonRoadError(f"{path}: no planning problem; citsim starts the ego at a planning problem's initial "
                               f"state and ends the episode at its goal region (add a <planningProblem>)")
