@@ -137,12 +137,12 @@ def checkpoint(model: str, shipped: bool) -> Path | None:
 SHIPPED_FILES = ("model.safetensors", "config.json", "train_log.jsonl")
 
 
-def ship(model: str) -> None:
+def ship(model: str, tag: str) -> None:
     """citsim/weights/MODEL from runs/predictors/MODEL, its test-split figures and its data's record."""
-    tested = [r for r in json.loads((RESULTS / f"{results_stem('test', False, '')}.json").read_text())
-              if r["model"] == model]
+    stem = results_stem("test", False, tag)
+    tested = [r for r in json.loads((RESULTS / f"{stem}.json").read_text()) if r["model"] == model]
     if not tested:
-        raise SystemExit(f"ship: {model} has no test-split results; run `eval --split test --models {model}` first")
+        raise SystemExit(f"ship: {model} has no results in {stem}.json; run `eval --split test --models {model}` first")
     out = WEIGHTS / model
     out.mkdir(parents=True, exist_ok=True)
     for name in SHIPPED_FILES:
@@ -214,7 +214,7 @@ def main() -> int:
                         help="eval: the split (default: val; select on val, report test once per model)")
     parser.add_argument("--shipped", action="store_true", help=f"eval: the shipped weights {', '.join(SHIPPED)}")
     parser.add_argument("--plans", choices=("both", "rough", "full"), default="both")
-    parser.add_argument("--tag", default="", help="eval/table: suffix of the results files (several evaluations of one split)")
+    parser.add_argument("--tag", default="", help="eval/table/ship: suffix of the results files (several evaluations of one split)")
     args = parser.parse_args()
     if args.step == "collect":
         collect(args.splits)
@@ -225,7 +225,7 @@ def main() -> int:
         return 0
     if args.step == "ship":
         for model in args.models:
-            ship(model)
+            ship(model, args.tag)
         return 0
     stem = results_stem(args.split, args.shipped, args.tag)
     if args.step == "table":
