@@ -86,6 +86,7 @@ class PlannerConfig:
     cost: CostConfig = field(default_factory=CostConfig)
     replan_period_s: float = 0.6  # receding horizon, for every planner (sweep: docs/planner.md)
     risk_bound: float = 0.5  # every candidate above this collision probability -> fallback
+    change_risk_bound: float = 0.5  # a lane-change candidate (starting, continuing or aborting one) must stay within this
     commit_offset_m: float = 0.5  # a lane change has begun once the ego is this far towards the target lane
 
 
@@ -117,6 +118,15 @@ def _apply(source: str, obj, table: dict):
         else:
             changes[key] = _coerce(source, key, current, value)
     return dataclasses.replace(obj, **changes)
+
+
+def with_setting(config: PlannerConfig, setting: str, value) -> PlannerConfig:
+    """``config`` with one setting replaced, named by its dotted path (``cost.weights.route``, ``risk_bound``)."""
+    *sections, key = setting.split(".")
+    table = {key: value}
+    for section in reversed(sections):
+        table = {section: table}
+    return _apply(f"--setting {setting}", config, table)
 
 
 def load_planner_config(path: str | Path | None) -> PlannerConfig:

@@ -1,6 +1,6 @@
 """The safe fallback: brake in the current lane.
 
-Used when every candidate's collision risk exceeds the bound, or when the
+Used when no candidate is within the risk bounds, or when the
 refinement or the predictor fails. It needs neither solver nor predictor,
 so it cannot fail itself; each use is logged and counted by the planner.
 """

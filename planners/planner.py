@@ -128,15 +128,16 @@ class Planner:
         return self.cost.evaluate(values, shape, len(proposals))
 
     def _choose(self, decision: Decision) -> None:
-        scores = decision.scores
-        safe = scores.risk <= self.config.risk_bound
+        scores, config = decision.scores, self.config
+        changing = np.array([CATALOGUE[key][0] != "keep" for key in decision.proposals.keys], dtype=bool)
+        safe = (scores.risk <= config.risk_bound) & (~changing | (scores.risk <= config.change_risk_bound))
         if self.lane_change_target is not None:  # commitment: abort only when continuing is the riskier
             going_on = decision.proposals.target_lane == self.lane_change_target
-            if going_on.any() and (~going_on).any() and scores.risk[going_on].min() <= scores.risk[~going_on].min():
+            if (safe & going_on).any() and (~going_on).any() and scores.risk[going_on].min() <= scores.risk[~going_on].min():
                 safe &= going_on
         if not safe.any():
-            decision.fallback = f"every candidate's collision risk exceeds {self.config.risk_bound:.2f} " \
-                                f"(lowest {scores.risk.min():.2f})"
+            decision.fallback = f"no candidate within the risk bounds ({config.risk_bound:.2f}, lane changes " \
+                                f"{config.change_risk_bound:.2f}; lowest {scores.risk.min():.2f})"
             return
         k = int(np.argmin(np.where(safe, scores.total, np.inf)))
         decision.chosen = k

@@ -155,6 +155,16 @@ def test_config_file_overrides_and_rejects_unknown_keys(tmp_path):
         load_planner_config(bad)
 
 
+def test_one_setting_is_replaced_by_its_dotted_path():
+    from planners.config import with_setting
+
+    config = with_setting(PlannerConfig(), "cost.weights.route", 6.0)
+    assert config.cost.weights.route == 6.0 and config.cost.weights.risk == PlannerConfig().cost.weights.risk
+    assert with_setting(PlannerConfig(), "change_risk_bound", 0.3).change_risk_bound == 0.3
+    with pytest.raises(PlannerConfigError, match=r"cost.weights.*'rout'.*valid:.*route"):
+        with_setting(PlannerConfig(), "cost.weights.rout", 6.0)
+
+
 def test_shipped_planner_config_matches_the_defaults():
     from pathlib import Path
 
@@ -179,7 +189,7 @@ def test_learned_planner_without_weights_says_what_is_missing(monkeypatch):
         registry.resolve_planner.cache_clear()
 
 
-def choose_between(committed_to, risks, totals, lanes=(1, 0)):
+def choose_between(committed_to, risks, totals, lanes=(1, 0), config=None):
     """The planner's choice among two candidates (keep in lane 1, change to lane 0) with given risks and costs."""
     from types import SimpleNamespace
 
@@ -188,7 +198,7 @@ def choose_between(committed_to, risks, totals, lanes=(1, 0)):
     from planners.proposal import Proposals
     from planners.scoring import TERMS, Scores
 
-    planner = resolve_planner("cv").build(Episode(builtin("merge"), 0))
+    planner = resolve_planner("cv").build(Episode(builtin("merge"), 0), config)
     planner.lane_change_target = committed_to
     k = len(risks)
     proposals = Proposals(np.zeros((k, 5, 2)), np.array([0, 3][:k]), np.array(lanes[:k]), np.full(k, 25.0))
@@ -205,6 +215,17 @@ def test_a_begun_lane_change_is_kept_unless_continuing_is_riskier():
     assert choose_between(None, risks=[0.0, 0.2], totals=[-5.0, -1.0]) == 0  # no commitment: the cheaper
     assert choose_between(0, risks=[0.3, 0.2], totals=[-5.0, -1.0]) == 1  # continuing is the safer: go on
     assert choose_between(0, risks=[0.1, 0.2], totals=[-5.0, -1.0]) == 0  # aborting is the safer: abort
+
+
+def test_a_lane_change_beyond_its_own_risk_bound_is_not_chosen():
+    from planners.config import PlannerConfig
+
+    config = PlannerConfig(risk_bound=0.5, change_risk_bound=0.3)
+    # the lane change is the cheaper, its risk within the general bound but beyond the lane changes' one
+    assert choose_between(None, risks=[0.1, 0.4], totals=[-1.0, -5.0], config=config) == 0
+    assert choose_between(None, risks=[0.1, 0.25], totals=[-1.0, -5.0], config=config) == 1
+    assert choose_between(0, risks=[0.1, 0.4], totals=[-1.0, -5.0], config=config) == 0  # begun: abort
+    assert choose_between(None, risks=[0.6, 0.4], totals=[-1.0, -5.0], config=config) == -1  # neither: fall back
 
 
 def test_running_into_the_lane_end_is_a_certain_collision():
