@@ -6,15 +6,16 @@
 
 Every (value, planner, scenario, seed) episode runs through
 ``citsim.app.runner.simulate`` with the setting (its dotted path in the
-planner config TOML) at that value, the others at their defaults or those of
-``--config``, and is scored
-with the benchmark's score. A value replaces the current one (the first of
-``--values``) only where its mean score over all planners and scenarios
-together (one cost for every planner) beats the current one's with a
-seed-paired bootstrap 95 % interval that excludes 0 and it causes no more
-at-fault collisions; among those, the best. The table also gives each
-planner's own paired difference. Seeds are training seeds (from 0); the
-benchmark's held-out seeds start at 100000.
+planner config TOML) at that value, the others at their defaults or those
+of ``--config``, and is scored with the benchmark's score. A value replaces
+the current one (the first of ``--values``) only where its mean score over
+all planners and scenarios together (one cost for every planner) beats the
+current one's with a seed-paired bootstrap 95 % interval that excludes 0;
+among those, the best. The tables also give each planner's own paired
+difference and the at-fault collisions (they score 0, so the rule prices
+them; whether a setting is worth its collisions is left to the reader).
+Seeds are training seeds (from 0); the benchmark's held-out seeds start at
+100000.
 """
 
 from __future__ import annotations
@@ -62,8 +63,7 @@ def summarise(episodes: list[dict], setting: str, values: list[float], planners:
     for row in summary[1:]:
         paired = row["all"]["paired_vs_current"]
         better = paired["ci95"] is not None and paired["ci95"][0] > 0
-        safe = row["all"]["at_fault_collisions"] <= summary[0]["all"]["at_fault_collisions"]
-        if better and safe and row["all"]["score"] > next(r["all"]["score"] for r in summary if r["value"] == best):
+        if better and row["all"]["score"] > next(r["all"]["score"] for r in summary if r["value"] == best):
             best = row["value"]
     print(f"| {setting} | " + " | ".join(f"{g} score / success / at-fault" for g in groups) + " | "
           + " | ".join(f"{g}: Δ score vs {current:g} [95 % CI]" for g in groups) + " |")

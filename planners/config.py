@@ -67,7 +67,7 @@ class CostWeights:
     comfort: float = 0.5  # accelerations and jerks, heavily above nuPlan's comfort bounds
     lane: float = 1.0  # distance from the target lane's centre
     road: float = 40.0  # share of frames off the drivable road
-    route: float = 2.0  # lanes between the plan's final lane and the goal lanes
+    route: float = 10.0  # lanes between the plan's final lane and the goal lanes (calibrated: docs/planner.md)
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,7 @@ class PlannerConfig:
     cost: CostConfig = field(default_factory=CostConfig)
     replan_period_s: float = 0.6  # receding horizon, for every planner (sweep: docs/planner.md)
     risk_bound: float = 0.5  # every candidate above this collision probability -> fallback
-    change_risk_bound: float = 0.5  # a lane-change candidate (starting, continuing or aborting one) must stay within this
+    change_risk_bound: float = 0.35  # a lane-change candidate (starting, continuing or aborting one) must stay within this
     commit_offset_m: float = 0.5  # a lane change has begun once the ego is this far towards the target lane
 
 
