@@ -3,8 +3,8 @@
 One cycle: K candidate rough plans (``proposal``) -> smooth trajectories
 (``refine``, OSQP) -> one batched conditional prediction of every vehicle's
 response to each (``query``) -> the CasADi cost (``scoring``) -> the
-cheapest candidate whose collision risk is within the bound, else the
-in-lane braking fallback. A lane change once begun is kept: candidates
+cheapest candidate whose collision risk is within the bound (a lane change's
+within a bound of its own), else the in-lane braking fallback. A lane change once begun is kept: candidates
 that abandon it are chosen only when continuing is riskier than aborting.
 The runner executes the chosen plan for ``replan_period_s`` and asks again.
 """
@@ -133,7 +133,8 @@ class Planner:
         safe = (scores.risk <= config.risk_bound) & (~changing | (scores.risk <= config.change_risk_bound))
         if self.lane_change_target is not None:  # commitment: abort only when continuing is the riskier
             going_on = decision.proposals.target_lane == self.lane_change_target
-            if (safe & going_on).any() and (~going_on).any() and scores.risk[going_on].min() <= scores.risk[~going_on].min():
+            if (safe & going_on).any() and (~going_on).any() \
+                    and scores.risk[going_on].min() <= scores.risk[~going_on].min():
                 safe &= going_on
         if not safe.any():
             decision.fallback = f"no candidate within the risk bounds ({config.risk_bound:.2f}, lane changes " \

@@ -225,6 +225,7 @@ def test_a_lane_change_beyond_its_own_risk_bound_is_not_chosen():
     assert choose_between(None, risks=[0.1, 0.4], totals=[-1.0, -5.0], config=config) == 0
     assert choose_between(None, risks=[0.1, 0.25], totals=[-1.0, -5.0], config=config) == 1
     assert choose_between(0, risks=[0.1, 0.4], totals=[-1.0, -5.0], config=config) == 0  # begun: abort
+    assert choose_between(0, risks=[0.1, 0.2], totals=[-1.0, -5.0], lanes=(1, 1), config=config) == 1  # no way on
     assert choose_between(None, risks=[0.6, 0.4], totals=[-1.0, -5.0], config=config) == -1  # neither: fall back
 
 
