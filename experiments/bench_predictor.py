@@ -1,6 +1,7 @@
 """Latency of one batched prediction: 9 candidate plans x 20 surrounding vehicles, on the CPU.
 
     .venv/bin/python experiments/bench_predictor.py [--model cit [pip ...]] [--threads 1] [--repeats 50] [--json]
+        [--compile eager trace inductor]
 
 Builds a scene of the ego plus 20 vehicles (synthetic tracks: the
 simulator's traffic windows hold fewer vehicles), 9 rough plans (3 lanes x 3 speeds), and times
@@ -8,8 +9,15 @@ simulator's traffic windows hold fewer vehicles), 9 rough plans (3 lanes x 3 spe
 and conversion included). Uses the shipped weights when present, else an
 untrained network of the same size (the cost does not depend on the
 weights); the report says which. Wall-clock median, p90 and minimum, and the
-median CPU time (less sensitive to other jobs on the machine). The machine-speed reference
-(``machine_speed.py``: a fixed GEMM and LSTM) is measured before and after.
+median CPU time (less sensitive to other jobs on the machine), and the page faults per call
+(load-independent). The machine-speed reference (``machine_speed.py``: a fixed GEMM and LSTM) is
+measured before and after.
+
+``--compile`` compares ways of running the network itself (no densification or conversion) in one
+process, calls alternating between them: ``eager`` (the predictor's path), ``trace``
+(``torch.jit.trace`` at the benchmark's input shapes, then frozen) and ``inductor`` (``torch.compile``;
+it needs a C++ compiler). Each reports its build seconds, CPU times, its largest difference from eager
+at the benchmark's shapes, and at other shapes (5 plans x 12 vehicles, with the same build).
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import resource
 import statistics
 import sys
 import time
@@ -25,9 +34,11 @@ import numpy as np
 import torch
 
 from machine_speed import reference
+from citsim.models.batch import ModelInput, densify_plans, make_input
 from citsim.models.network import ConditionalNet
 from citsim.models.specs import MODEL_SPECS
 from citsim.predictors.neural import NeuralPredictor
+from citsim.predictors.base import default_targets
 from citsim.predictors.registry import PREDICTORS, WEIGHTS_DIR, load_predictor
 from citsim.training.data import sample_scene
 from citsim.training.synthetic import synthetic_samples
@@ -36,11 +47,13 @@ from envs.scene import Scene
 
 CANDIDATES = 9
 VEHICLES = 20
+COMPILE_MODES = ("eager", "trace", "inductor")
+OUTPUTS = ("mean", "sigma", "rho", "mode_logp", "lat_logp", "lon_logp")
 
 
-def bench_scene(seed: int = 0) -> Scene:
-    """The ego plus ``VEHICLES`` vehicles on 3 lanes within +-45 m (the simulator's windows hold fewer)."""
-    arrays = synthetic_samples(1, seed, max_agents=VEHICLES + 1)
+def bench_scene(seed: int = 0, vehicles: int = VEHICLES) -> Scene:
+    """The ego plus ``vehicles`` vehicles on 3 lanes within +-45 m (the simulator's windows hold fewer)."""
+    arrays = synthetic_samples(1, seed, max_agents=vehicles + 1)
     arrays["agent_mask"][:] = True
     arrays["history_mask"][:] = True
     return sample_scene(arrays, 0)
@@ -61,6 +74,10 @@ def make_predictor(model: str, overrides: dict):
     return NeuralPredictor(model, ConditionalNet(dataclasses.replace(MODEL_SPECS[model], **overrides))), "untrained"
 
 
+def page_faults() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+
+
 def time_model(model: str, overrides: dict, threads: int, repeats: int) -> dict:
     predictor, weights = make_predictor(model, overrides)
     torch.set_num_threads(threads)  # after the predictor, which sets its own inference threads
@@ -69,6 +86,7 @@ def time_model(model: str, overrides: dict, threads: int, repeats: int) -> dict:
     for _ in range(5):
         predictor.predict(scene, plans)
     times, cpu_times = [], []
+    faults = page_faults()
     for _ in range(repeats):
         start, cpu_start = time.perf_counter(), time.process_time()
         pred = predictor.predict(scene, plans)
@@ -77,7 +95,79 @@ def time_model(model: str, overrides: dict, threads: int, repeats: int) -> dict:
     return {"model": model, "weights": weights, "overrides": overrides, "threads": threads,
             "candidates": CANDIDATES, "vehicles": len(pred.targets), "repeats": repeats,
             "median_ms": 1000 * statistics.median(times), "p90_ms": 1000 * float(np.quantile(times, 0.9)),
-            "min_ms": 1000 * min(times), "cpu_median_ms": 1000 * statistics.median(cpu_times)}
+            "min_ms": 1000 * min(times), "cpu_median_ms": 1000 * statistics.median(cpu_times),
+            "page_faults_per_call": (page_faults() - faults) / repeats}
+
+
+def network_input(plans: int = CANDIDATES, vehicles: int = VEHICLES) -> ModelInput:
+    """The network's input for the benchmark scene (or a smaller one), as ``NeuralPredictor.predict`` builds it."""
+    scene = bench_scene(vehicles=vehicles)
+    targets = default_targets(scene)
+    dense = densify_plans(candidate_plans(scene)[:plans], scene.history[0, -1, 2:4])
+    return make_input(scene.history[None], scene.history_mask[None], np.ones((1, scene.num_agents), bool),
+                      np.zeros(len(targets), np.int64), targets, dense[None])
+
+
+class TensorForward(torch.nn.Module):
+    """The network on ``ModelInput``'s fields, returning ``OUTPUTS`` as a tuple (what ``torch.jit.trace`` takes)."""
+
+    def __init__(self, net: ConditionalNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, *fields: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        out = self.net(ModelInput(*fields))
+        return tuple(out[name] for name in OUTPUTS)
+
+
+def input_fields(inp: ModelInput) -> tuple[torch.Tensor, ...]:
+    return inp.history, inp.velocity, inp.agent_mask, inp.target_scene, inp.target_agent, inp.plans
+
+
+def build_forward(net: ConditionalNet, mode: str, inp: ModelInput):
+    """``mode``'s forward (ModelInput -> outputs tuple), built (and run once) for ``inp``'s shapes; and seconds."""
+    start = time.perf_counter()
+    module = TensorForward(net).eval()
+    if mode == "eager":
+        fn = module
+    elif mode == "trace":
+        fn = torch.jit.freeze(torch.jit.trace(module, input_fields(inp), check_trace=False))
+    else:
+        fn = torch.compile(module)
+    fn(*input_fields(inp))
+    return (lambda x: fn(*input_fields(x))), time.perf_counter() - start
+
+
+def max_difference(a: tuple[torch.Tensor, ...], b: tuple[torch.Tensor, ...]) -> float:
+    return max(float((x - y).abs().max()) for x, y in zip(a, b))
+
+
+def compare_modes(model: str, overrides: dict, modes: list[str], threads: int, repeats: int) -> dict:
+    """Per mode: build seconds, CPU median/min ms of the network's forward (calls alternating between modes),
+    the largest difference from eager at the benchmark's shapes and at other shapes (or the error there)."""
+    predictor, weights = make_predictor(model, overrides)
+    torch.set_num_threads(threads)
+    inp, other = network_input(), network_input(plans=5, vehicles=12)
+    with torch.no_grad():  # torch.compile's guards fail under inference_mode in torch 2.13
+        built = {mode: build_forward(predictor.net, mode, inp) for mode in ["eager", *modes]}
+        eager = built["eager"][0]
+        cpu = {mode: [] for mode in built}
+        for _ in range(repeats):
+            for mode, (fn, _) in built.items():
+                start = time.process_time()
+                fn(inp)
+                cpu[mode].append(time.process_time() - start)
+        rows = []
+        for mode, (fn, build_s) in built.items():
+            try:
+                other_diff = max_difference(fn(other), eager(other))
+            except RuntimeError as error:  # a trace specialised to the benchmark's shapes
+                other_diff = f"{type(error).__name__}: {str(error).splitlines()[0]}"
+            rows.append({"mode": mode, "build_s": build_s, "cpu_median_ms": 1000 * statistics.median(cpu[mode]),
+                         "cpu_min_ms": 1000 * min(cpu[mode]), "max_difference": max_difference(fn(inp), eager(inp)),
+                         "max_difference_other_shapes": other_diff})
+    return {"model": model, "weights": weights, "overrides": overrides, "threads": threads, "repeats": repeats,
+            "modes": rows}
 
 
 def main() -> int:
@@ -87,20 +177,30 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=50)
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="NetSpec overrides for an untrained network, e.g. frames_per_step=1 pool_rows=5")
+    parser.add_argument("--compile", nargs="+", default=[], choices=COMPILE_MODES, metavar="MODE",
+                        help=f"compare the network's forward run these ways with eager ({', '.join(COMPILE_MODES)})")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
     machine = {"before": reference()}
     results = [time_model(model, overrides, args.threads, args.repeats) for model in args.model]
+    compiled = [compare_modes(model, overrides, [m for m in args.compile if m != "eager"], args.threads,
+                              args.repeats) for model in args.model if args.compile]
     machine["after"] = reference()
     if args.json:
-        print(json.dumps({"machine_reference": machine, "results": results}, indent=2))
+        print(json.dumps({"machine_reference": machine, "results": results, "compiled": compiled}, indent=2))
         return 0
     print(f"machine reference (before, after): {machine['before']}, {machine['after']}")
     for r in results:
         print(f"{r['model']} {overrides or ''} ({r['weights']} weights, {args.threads} thread(s)): {CANDIDATES} plans x "
               f"{r['vehicles']} vehicles, median {r['median_ms']:.1f} ms, p90 {r['p90_ms']:.1f} ms, "
-              f"min {r['min_ms']:.1f} ms, CPU median {r['cpu_median_ms']:.1f} ms over {args.repeats} calls")
+              f"min {r['min_ms']:.1f} ms, CPU median {r['cpu_median_ms']:.1f} ms over {args.repeats} calls, "
+              f"{r['page_faults_per_call']:.0f} page faults a call")
+    for c in compiled:
+        for m in c["modes"]:
+            print(f"{c['model']} network forward, {m['mode']}: built in {m['build_s']:.1f} s, CPU median "
+                  f"{m['cpu_median_ms']:.1f} ms, min {m['cpu_min_ms']:.1f} ms, largest difference from eager "
+                  f"{m['max_difference']:.2g}, at other shapes {m['max_difference_other_shapes']}")
     return 0
 
 
