@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
-import platform
-
 import numpy as np
 import torch
 
@@ -20,23 +16,6 @@ from envs.scene import FUTURE_FRAMES, Scene
 # busy (bench workers, training) OpenMP's waiting turned a 48 ms CiT call into 940 ms here.
 INFERENCE_THREADS = 1
 
-# glibc's malloc hands blocks above a (dynamic) threshold to mmap and trims the heap's free top back to the OS,
-# so a forward pass's temporaries of a few MB (the decoder's gates, the attention scores) came back as fresh
-# pages: up to ~2500 page faults and several ms per CiT call here. Fixed thresholds keep them in the heap.
-MMAP_THRESHOLD = 32 << 20  # glibc's largest allowed value on 64-bit
-TRIM_THRESHOLD = 256 << 20
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters (malloc.h)
-
-
-def keep_freed_memory() -> None:
-    """Tune glibc's malloc (process-wide) so freed temporaries are reused, not unmapped; nothing elsewhere."""
-    if platform.libc_ver()[0] != "glibc":
-        return
-    libc = ctypes.CDLL(ctypes.util.find_library("c"))
-    for param, value in ((_M_MMAP_THRESHOLD, MMAP_THRESHOLD), (_M_TRIM_THRESHOLD, TRIM_THRESHOLD)):
-        if libc.mallopt(param, value) != 1:
-            raise RuntimeError(f"glibc mallopt({param}, {value}) failed")
-
 
 class NeuralPredictor(Predictor):
     """Wraps a ``ConditionalNet``: densifies the rough plans, predicts all K plans x N targets at once.
@@ -47,7 +26,6 @@ class NeuralPredictor(Predictor):
 
     def __init__(self, name: str, net: ConditionalNet, area: PredictionArea = PredictionArea()):
         torch.set_num_threads(INFERENCE_THREADS)
-        keep_freed_memory()
         self.name = name
         self.net = net.eval()
         self.conditional = net.spec.conditional
