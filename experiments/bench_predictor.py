@@ -29,6 +29,7 @@ import resource
 import statistics
 import sys
 import time
+import warnings
 
 import numpy as np
 import torch
@@ -131,8 +132,11 @@ def build_forward(net: ConditionalNet, mode: str, inp: ModelInput):
     if mode == "eager":
         fn = module
     elif mode == "trace":
-        fn = torch.jit.freeze(torch.jit.trace(module, input_fields(inp), check_trace=False))
+        with warnings.catch_warnings():  # the tracer's warnings that shapes become constants: reported below
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            fn = torch.jit.freeze(torch.jit.trace(module, input_fields(inp), check_trace=False))
     else:
+        torch._dynamo.reset()  # no compiled code (nor the recompile budget) carried over from another model
         fn = torch.compile(module)
     fn(*input_fields(inp))
     return (lambda x: fn(*input_fields(x))), time.perf_counter() - start
@@ -162,7 +166,7 @@ def compare_modes(model: str, overrides: dict, modes: list[str], threads: int, r
             try:
                 other_diff = max_difference(fn(other), eager(other))
             except RuntimeError as error:  # a trace specialised to the benchmark's shapes
-                other_diff = f"{type(error).__name__}: {str(error).splitlines()[0]}"
+                other_diff = f"{type(error).__name__}: {str(error).strip().splitlines()[-1]}"
             rows.append({"mode": mode, "build_s": build_s, "cpu_median_ms": 1000 * statistics.median(cpu[mode]),
                          "cpu_min_ms": 1000 * min(cpu[mode]), "max_difference": max_difference(fn(inp), eager(inp)),
                          "max_difference_other_shapes": other_diff})

@@ -99,7 +99,9 @@ class TrajectoryRefiner:
                              u=np.full(3 * n, INF), eps_abs=config.eps, eps_rel=config.eps, max_iter=config.max_iter,
                              scaling=config.scaling, polishing=False, verbose=False, warm_starting=True)
                 self._solvers.append(solver)
-        self._previous: dict[int, tuple[float, np.ndarray]] = {}  # key -> (time, absolute (2, n) solution)
+        # the last cycle: (time, key -> row, absolute solutions (rows, 2, n)), or None
+        self._previous: tuple[float, dict[int, int], np.ndarray] | None = None
+        self._zero_duals = np.zeros(3 * n)
         self.relaxed = False  # whether the last cycle had to free the first acceleration of any problem
 
     def _bounds(self, v0_lon: float, v0_lat: np.ndarray, a0: np.ndarray, emergency: np.ndarray,
@@ -176,13 +178,13 @@ class TrajectoryRefiner:
         for b in (axis * kmax + i for axis in range(2) for i in range(k)):  # the padding slots stay unsolved
             solver = self._solvers[b]
             solver.update(q=q[b], l=lower[b].ravel(), u=upper[b].ravel())
-            solver.warm_start(x=warm[b], y=np.zeros(3 * n))
+            solver.warm_start(x=warm[b], y=self._zero_duals)
             result = solver.solve(raise_error=False)  # a failed solve is reported through its status
             iterations += result.info.iter
             if result.info.status not in ACCEPTED:  # again with the first acceleration free
                 free_lower, free_upper = self._bounds(float(velocity[0]), v0_lat, a0, flagged, False)
                 solver.update(l=(free_lower[b] - offsets[b]).ravel(), u=(free_upper[b] - offsets[b]).ravel())
-                solver.warm_start(x=warm[b], y=np.zeros(3 * n))
+                solver.warm_start(x=warm[b], y=self._zero_duals)
                 result = solver.solve(raise_error=False)
                 iterations += result.info.iter
                 self.relaxed = True
@@ -199,22 +201,24 @@ class TrajectoryRefiner:
                     time_s: float) -> np.ndarray:
         """The previous solution of each candidate, shifted to now; the reference where there is none."""
         x0 = r.reshape(2, self.max_candidates, FUTURE_FRAMES).copy()
-        for i, key in enumerate(keys):
-            if int(key) not in self._previous:
-                continue
-            then, absolute = self._previous[int(key)]
-            shift = int(round((time_s - then) / FRAME_DT))
-            if not 0 < shift < FUTURE_FRAMES:
-                continue
-            tail = absolute[:, shift:]
-            step = absolute[:, -1:] - absolute[:, -2:-1]
-            extension = absolute[:, -1:] + step * np.arange(1, shift + 1)
-            x0[:, i] = np.concatenate([tail, extension], axis=1) - position[:, None]
-            x0[1, i] -= rise[i]
+        if self._previous is None:
+            return x0
+        then, rows, absolute = self._previous
+        shift = int(round((time_s - then) / FRAME_DT))
+        found = [(i, rows[int(key)]) for i, key in enumerate(keys) if int(key) in rows]
+        if not found or not 0 < shift < FUTURE_FRAMES:
+            return x0
+        now, before = np.array(found).T
+        previous = absolute[before]  # (m, 2, n)
+        step = previous[:, :, -1:] - previous[:, :, -2:-1]
+        extension = previous[:, :, -1:] + step * np.arange(1, shift + 1)
+        shifted = np.concatenate([previous[:, :, shift:], extension], axis=2) - position[:, None]
+        shifted[:, 1] -= rise[now]
+        x0[:, now] = shifted.transpose(1, 0, 2)
         return x0
 
     def _remember(self, absolute: np.ndarray, keys: np.ndarray, time_s: float) -> None:
-        self._previous = {int(key): (time_s, absolute[i].T.copy()) for i, key in enumerate(keys)}
+        self._previous = (time_s, {int(key): i for i, key in enumerate(keys)}, absolute.transpose(0, 2, 1).copy())
 
     def _derivatives(self, z: np.ndarray, position, velocity, a0, iterations: int) -> Refined:
         """Finite-difference speed, acceleration and jerk of relative positions z (K, n, 2)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from envs.plan import PLAN_TIMES
 from model_reference import reference_forward
 
 TOL = dict(rtol=1e-5, atol=1e-5)
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def scene_input(plans: int = 9, vehicles: int = 20, seed: int = 0):
@@ -79,3 +81,17 @@ def test_single_vector_pooling_equals_the_grid_convolutions_on_and_off_the_grid(
     with torch.inference_mode():
         torch.testing.assert_close(pool.forward_single(features, rel, valid),
                                    pool(features, torch.arange(n), rel, valid, n), **TOL)
+
+
+def test_the_benchmark_compares_a_traced_forward_with_eager(monkeypatch):
+    """``bench_predictor.py --compile trace``: the trace computes eager's outputs at the shapes it was traced at
+    (to 1e-5) and the report says what it does at others (a trace is specialised to its shapes)."""
+    monkeypatch.syspath_prepend(str(ROOT / "experiments"))
+    from bench_predictor import compare_modes
+
+    compared = compare_modes("cit", {"enc_dim": 16, "dec_hidden": 16}, ["trace"], threads=1, repeats=2)
+    modes = {row["mode"]: row for row in compared["modes"]}
+    assert set(modes) == {"eager", "trace"} and compared["weights"] == "untrained"
+    assert modes["trace"]["max_difference"] <= 1e-5 and modes["trace"]["cpu_median_ms"] > 0
+    other = modes["trace"]["max_difference_other_shapes"]
+    assert isinstance(other, str) or other <= 1e-5
