@@ -38,8 +38,8 @@ from machine_speed import reference
 from citsim.models.batch import ModelInput, densify_plans, make_input
 from citsim.models.network import ConditionalNet
 from citsim.models.specs import MODEL_SPECS
-from citsim.predictors.neural import NeuralPredictor
 from citsim.predictors.base import default_targets
+from citsim.predictors.neural import NeuralPredictor
 from citsim.predictors.registry import PREDICTORS, WEIGHTS_DIR, load_predictor
 from citsim.training.data import sample_scene
 from citsim.training.synthetic import synthetic_samples
@@ -136,7 +136,7 @@ def build_forward(net: ConditionalNet, mode: str, inp: ModelInput):
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
             fn = torch.jit.freeze(torch.jit.trace(module, input_fields(inp), check_trace=False))
     else:
-        torch._dynamo.reset()  # no compiled code (nor the recompile budget) carried over from another model
+        torch.compiler.reset()  # no compiled code (nor the recompile budget) carried over from another model
         fn = torch.compile(module)
     fn(*input_fields(inp))
     return (lambda x: fn(*input_fields(x))), time.perf_counter() - start
