@@ -1,7 +1,7 @@
 """Latency of one batched prediction: 9 candidate plans x 20 surrounding vehicles, on the CPU.
 
     .venv/bin/python experiments/bench_predictor.py [--model cit [pip ...]] [--threads 1] [--repeats 50] [--json]
-        [--compile eager trace inductor]
+        [--eager] [--compile eager trace inductor]
 
 Builds a scene of the ego plus 20 vehicles (synthetic tracks: the
 simulator's traffic windows hold fewer vehicles), 9 rough plans (3 lanes x 3 speeds), and times
@@ -13,11 +13,12 @@ median CPU time (less sensitive to other jobs on the machine), and the page faul
 (load-independent). The machine-speed reference (``machine_speed.py``: a fixed GEMM and LSTM) is
 measured before and after.
 
+The predictor runs its network as a trace (``citsim.models.traced``); ``--eager`` times it without.
 ``--compile`` compares ways of running the network itself (no densification or conversion) in one
-process, calls alternating between them: ``eager`` (the predictor's path), ``trace``
-(``torch.jit.trace`` at the benchmark's input shapes, then frozen) and ``inductor`` (``torch.compile``;
-it needs a C++ compiler). Each reports its build seconds, CPU times, its largest difference from eager
-at the benchmark's shapes, and at other shapes (5 plans x 12 vehicles, with the same build).
+process, calls alternating between them: ``eager``, ``trace`` (the predictor's ``TracedForward``)
+and ``inductor`` (``torch.compile``; it needs a C++ compiler). Each reports its build seconds, CPU
+times, its largest difference from eager at the benchmark's shapes, and at other shapes (5 plans x
+12 vehicles, with the same build).
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ import resource
 import statistics
 import sys
 import time
-import warnings
 
 import numpy as np
 import torch
@@ -38,6 +38,7 @@ from machine_speed import reference
 from citsim.models.batch import ModelInput, densify_plans, make_input
 from citsim.models.network import ConditionalNet
 from citsim.models.specs import MODEL_SPECS
+from citsim.models.traced import TracedForward
 from citsim.predictors.base import default_targets
 from citsim.predictors.neural import NeuralPredictor
 from citsim.predictors.registry import PREDICTORS, WEIGHTS_DIR, load_predictor
@@ -49,7 +50,6 @@ from envs.scene import Scene
 CANDIDATES = 9
 VEHICLES = 20
 COMPILE_MODES = ("eager", "trace", "inductor")
-OUTPUTS = ("mean", "sigma", "rho", "mode_logp", "lat_logp", "lon_logp")
 
 
 def bench_scene(seed: int = 0, vehicles: int = VEHICLES) -> Scene:
@@ -67,20 +67,24 @@ def candidate_plans(scene: Scene) -> np.ndarray:
     return np.stack(plans)
 
 
-def make_predictor(model: str, overrides: dict):
+def make_predictor(model: str, overrides: dict, traced: bool = True):
     """The shipped predictor, or an untrained network of the model's size (with ``overrides``); and which."""
     if not overrides and (model == "cv" or (WEIGHTS_DIR / model).is_dir()):
-        return load_predictor(model), "shipped"
+        predictor = load_predictor(model)
+        if model == "cv" or traced:
+            return predictor, "shipped"
+        return NeuralPredictor(model, predictor.net, predictor.area, traced=False), "shipped"
     torch.manual_seed(0)
-    return NeuralPredictor(model, ConditionalNet(dataclasses.replace(MODEL_SPECS[model], **overrides))), "untrained"
+    net = ConditionalNet(dataclasses.replace(MODEL_SPECS[model], **overrides))
+    return NeuralPredictor(model, net, traced=traced), "untrained"
 
 
 def page_faults() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
-def time_model(model: str, overrides: dict, threads: int, repeats: int) -> dict:
-    predictor, weights = make_predictor(model, overrides)
+def time_model(model: str, overrides: dict, threads: int, repeats: int, traced: bool = True) -> dict:
+    predictor, weights = make_predictor(model, overrides, traced)
     torch.set_num_threads(threads)  # after the predictor, which sets its own inference threads
     scene = bench_scene()
     plans = candidate_plans(scene)
@@ -93,7 +97,7 @@ def time_model(model: str, overrides: dict, threads: int, repeats: int) -> dict:
         pred = predictor.predict(scene, plans)
         times.append(time.perf_counter() - start)
         cpu_times.append(time.process_time() - cpu_start)
-    return {"model": model, "weights": weights, "overrides": overrides, "threads": threads,
+    return {"model": model, "weights": weights, "overrides": overrides, "threads": threads, "traced": traced,
             "candidates": CANDIDATES, "vehicles": len(pred.targets), "repeats": repeats,
             "median_ms": 1000 * statistics.median(times), "p90_ms": 1000 * float(np.quantile(times, 0.9)),
             "min_ms": 1000 * min(times), "cpu_median_ms": 1000 * statistics.median(cpu_times),
@@ -109,41 +113,22 @@ def network_input(plans: int = CANDIDATES, vehicles: int = VEHICLES) -> ModelInp
                       np.zeros(len(targets), np.int64), targets, dense[None])
 
 
-class TensorForward(torch.nn.Module):
-    """The network on ``ModelInput``'s fields, returning ``OUTPUTS`` as a tuple (what ``torch.jit.trace`` takes)."""
-
-    def __init__(self, net: ConditionalNet):
-        super().__init__()
-        self.net = net
-
-    def forward(self, *fields: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        out = self.net(ModelInput(*fields))
-        return tuple(out[name] for name in OUTPUTS)
-
-
-def input_fields(inp: ModelInput) -> tuple[torch.Tensor, ...]:
-    return inp.history, inp.velocity, inp.agent_mask, inp.target_scene, inp.target_agent, inp.plans
-
-
 def build_forward(net: ConditionalNet, mode: str, inp: ModelInput):
-    """``mode``'s forward (ModelInput -> outputs tuple), built (and run once) for ``inp``'s shapes; and seconds."""
+    """``mode``'s forward (ModelInput -> outputs), built (and run once) on ``inp``; and the seconds that took."""
     start = time.perf_counter()
-    module = TensorForward(net).eval()
     if mode == "eager":
-        fn = module
+        fn = net
     elif mode == "trace":
-        with warnings.catch_warnings():  # the tracer's warnings that shapes become constants: reported below
-            warnings.simplefilter("ignore", torch.jit.TracerWarning)
-            fn = torch.jit.freeze(torch.jit.trace(module, input_fields(inp), check_trace=False))
+        fn = TracedForward(net)
     else:
         torch.compiler.reset()  # no compiled code (nor the recompile budget) carried over from another model
-        fn = torch.compile(module)
-    fn(*input_fields(inp))
-    return (lambda x: fn(*input_fields(x))), time.perf_counter() - start
+        fn = torch.compile(net)
+    fn(inp)
+    return fn, time.perf_counter() - start
 
 
-def max_difference(a: tuple[torch.Tensor, ...], b: tuple[torch.Tensor, ...]) -> float:
-    return max(float((x - y).abs().max()) for x, y in zip(a, b))
+def max_difference(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> float:
+    return max(float((a[name] - b[name]).abs().max()) for name in a)
 
 
 def compare_modes(model: str, overrides: dict, modes: list[str], threads: int, repeats: int) -> dict:
@@ -165,7 +150,7 @@ def compare_modes(model: str, overrides: dict, modes: list[str], threads: int, r
         for mode, (fn, build_s) in built.items():
             try:
                 other_diff = max_difference(fn(other), eager(other))
-            except RuntimeError as error:  # a trace specialised to the benchmark's shapes
+            except RuntimeError as error:  # a compiled forward specialised to the benchmark's shapes
                 other_diff = f"{type(error).__name__}: {str(error).strip().splitlines()[-1]}"
             rows.append({"mode": mode, "build_s": build_s, "cpu_median_ms": 1000 * statistics.median(cpu[mode]),
                          "cpu_min_ms": 1000 * min(cpu[mode]), "max_difference": max_difference(fn(inp), eager(inp)),
@@ -183,11 +168,12 @@ def main() -> int:
                         help="NetSpec overrides for an untrained network, e.g. frames_per_step=1 pool_rows=5")
     parser.add_argument("--compile", nargs="+", default=[], choices=COMPILE_MODES, metavar="MODE",
                         help=f"compare the network's forward run these ways with eager ({', '.join(COMPILE_MODES)})")
+    parser.add_argument("--eager", action="store_true", help="time the predictor with its network run eagerly")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
     machine = {"before": reference()}
-    results = [time_model(model, overrides, args.threads, args.repeats) for model in args.model]
+    results = [time_model(model, overrides, args.threads, args.repeats, not args.eager) for model in args.model]
     compiled = [compare_modes(model, overrides, [m for m in args.compile if m != "eager"], args.threads,
                               args.repeats) for model in args.model if args.compile]
     machine["after"] = reference()
@@ -196,7 +182,8 @@ def main() -> int:
         return 0
     print(f"machine reference (before, after): {machine['before']}, {machine['after']}")
     for r in results:
-        print(f"{r['model']} {overrides or ''} ({r['weights']} weights, {args.threads} thread(s)): {CANDIDATES} plans x "
+        print(f"{r['model']} {overrides or ''} ({r['weights']} weights, {'traced' if r['traced'] else 'eager'}, "
+              f"{args.threads} thread(s)): {CANDIDATES} plans x "
               f"{r['vehicles']} vehicles, median {r['median_ms']:.1f} ms, p90 {r['p90_ms']:.1f} ms, "
               f"min {r['min_ms']:.1f} ms, CPU median {r['cpu_median_ms']:.1f} ms over {args.repeats} calls, "
               f"{r['page_faults_per_call']:.0f} page faults a call")

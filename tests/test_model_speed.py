@@ -13,7 +13,9 @@ from citsim.models.batch import densify_plans, make_input
 from citsim.models.network import ConditionalNet
 from citsim.models.social import SocialPooling
 from citsim.models.specs import MODEL_SPECS
+from citsim.models.traced import OUTPUTS, TracedForward, example_input
 from citsim.predictors.base import default_targets
+from citsim.predictors.neural import NeuralPredictor
 from citsim.predictors.registry import WEIGHTS_DIR, load_predictor
 from citsim.training.data import sample_scene
 from citsim.training.synthetic import synthetic_samples
@@ -83,9 +85,40 @@ def test_single_vector_pooling_equals_the_grid_convolutions_on_and_off_the_grid(
                                    pool(features, torch.arange(n), rel, valid, n), **TOL)
 
 
+@pytest.mark.parametrize("name", sorted(MODEL_SPECS))
+def test_the_traced_forward_matches_the_network_at_other_sizes(name):
+    """One trace (made on 9 plans x 21 slots) runs other numbers of plans, slots, targets and untracked slots."""
+    net = randomised(lambda: ConditionalNet(MODEL_SPECS[name]), 3)
+    traced = TracedForward(net)
+    inputs = [scene_input(plans=12, vehicles=25, seed=2), scene_input(plans=1, vehicles=2, seed=3)]
+    inputs += [example_input(plans, agents, seed) for plans, agents, seed in [(5, 3, 4), (12, 30, 5), (2, 11, 6)]]
+    with torch.inference_mode():
+        for inp in inputs:
+            fast, eager = traced(inp), net(inp)
+            assert set(fast) == set(OUTPUTS) <= set(eager)
+            for output in OUTPUTS:
+                torch.testing.assert_close(fast[output], eager[output], **TOL, msg=output)
+
+
+def test_a_trace_that_would_keep_its_sizes_is_refused():
+    class SizedByLen(ConditionalNet):  # len() is a constant in a trace: the size it was traced at
+        def forward(self, inp):
+            out = super().forward(inp)
+            return {**out, "mean": out["mean"] * len(inp.target_scene)}
+
+    with pytest.raises(RuntimeError, match="traced mean differs from the network's"):
+        TracedForward(randomised(lambda: SizedByLen(MODEL_SPECS["cslstm"]), 4))
+
+
+def test_the_predictor_runs_the_trace_unless_told_not_to():
+    net = randomised(lambda: ConditionalNet(MODEL_SPECS["cit"]), 5)
+    assert isinstance(NeuralPredictor("cit", net).forward, TracedForward)
+    assert NeuralPredictor("cit", net, traced=False).forward is net
+
+
 def test_the_benchmark_compares_a_traced_forward_with_eager(monkeypatch):
-    """``bench_predictor.py --compile trace``: the trace computes eager's outputs at the shapes it was traced at
-    (to 1e-5) and the report says what it does at others (a trace is specialised to its shapes)."""
+    """``bench_predictor.py --compile trace``: the predictor's trace computes eager's outputs to 1e-5, at the
+    benchmark's sizes and at others."""
     monkeypatch.syspath_prepend(str(ROOT / "experiments"))
     from bench_predictor import compare_modes
 
@@ -93,5 +126,4 @@ def test_the_benchmark_compares_a_traced_forward_with_eager(monkeypatch):
     modes = {row["mode"]: row for row in compared["modes"]}
     assert set(modes) == {"eager", "trace"} and compared["weights"] == "untrained"
     assert modes["trace"]["max_difference"] <= 1e-5 and modes["trace"]["cpu_median_ms"] > 0
-    other = modes["trace"]["max_difference_other_shapes"]
-    assert isinstance(other, str) or other <= 1e-5
+    assert modes["trace"]["max_difference_other_shapes"] <= 1e-5

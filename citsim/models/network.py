@@ -147,7 +147,7 @@ class ConditionalNet(nn.Module):
     def _current_graph(self, inp: ModelInput, own: torch.Tensor, now: torch.Tensor, xi_tar: torch.Tensor):
         """V^c (T, C, H', W'): neighbours (everyone but the target, the ego included) around each target."""
         ts, ta = inp.target_scene, inp.target_agent
-        n_targets, n_slots = len(ts), inp.agent_mask.shape[1]
+        n_targets, n_slots = ts.shape[0], inp.agent_mask.shape[1]
         mask = inp.agent_mask
         enc = own.new_zeros(*mask.shape, self.spec.enc_dim)
         enc[mask] = self.neighbour_encoder(own[mask])
@@ -165,7 +165,7 @@ class ConditionalNet(nn.Module):
         times = torch.as_tensor(FUTURE_TIMES, dtype=tar_pos.dtype)
         cv_path = tar_pos[:, None] + tar_vel[:, None] * times[:, None]  # (T, 25, 2)
         rel_plan = inp.plans[ts, :k].transpose(0, 1) - cv_path[None]  # (K, T, 25, 2)
-        n = k * len(ts)
+        n = k * ts.shape[0]
         xi_ego = self.plan_encoder(rel_plan.reshape(n, *rel_plan.shape[2:]))
         ego_rel = (now[ts, 0] - tar_pos).repeat(k, 1)
         graph = self.future_pool.forward_single(xi_ego, ego_rel, torch.ones(n, dtype=torch.bool))
@@ -186,7 +186,7 @@ class ConditionalNet(nn.Module):
         s = self.spec
         k = inp.num_plans if s.conditional else 1
         ts, ta = inp.target_scene, inp.target_agent
-        n_targets = len(ts)
+        n_targets = ts.shape[0]
         now = inp.history[..., -1, :]
         own = inp.history - now[..., None, :]
         xi_tar = self.target_encoder(own[ts, ta])
@@ -206,14 +206,14 @@ class ConditionalNet(nn.Module):
                 (joint := torch.cat([mc.expand_as(mf), mf], 2)), joint)
             parts += [(self.to_current(mc, keys_c).flatten(2), None), (self.to_future(mf, keys_f).flatten(2), None)]
         if s.use_iie:
-            sc, sf = (torch.cat([g.flatten(2), xi.expand(len(g), -1, -1)], 2) for g in graphs)
+            sc, sf = (torch.cat([g.flatten(2), xi.expand(g.shape[0], -1, -1)], 2) for g in graphs)
             beta = torch.softmax(self.influence(torch.cat([sc.expand(k, -1, -1), sf], 2)), -1)
             parts += [(sc, beta[..., :1]), (sf, beta[..., 1:])]
         z = leaky(self._intention(parts)).expand(k, n_targets, -1).reshape(k * n_targets, -1)
         tar_pos = now[ts, ta].repeat(k, 1)
         if self.fusion is not None:
             grid_id = (torch.arange(k)[:, None] * inp.agent_mask.shape[0] + ts[None]).reshape(-1)
-            grid = scatter_to_grid(z, grid_id, tar_pos, torch.ones(len(z), dtype=torch.bool),
+            grid = scatter_to_grid(z, grid_id, tar_pos, torch.ones(z.shape[0], dtype=torch.bool),
                                    k * inp.agent_mask.shape[0], s.cell_m)
             z = torch.cat([z, gather_from_grid(self.fusion(grid), grid_id, tar_pos, s.cell_m)], 1)
         out = self.decoder(z, tar_pos, inp.velocity[ts, ta].repeat(k, 1))

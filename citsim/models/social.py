@@ -53,7 +53,7 @@ class SocialPooling(nn.Module):
 
     def forward_single(self, features: torch.Tensor, rel_xy: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """``forward(features, arange(P), rel_xy, valid, P)``: one vector (P, in_dim) per grid, P grids."""
-        n = len(features)
+        n = features.shape[0]
         cell, inside = cell_index(rel_xy, self.cell_m)
         vector = leaky(self.embed(features)) * (valid & inside)[:, None]  # a vector off the grid is a zero one
         row, col = cell // GRID_COLS, cell % GRID_COLS

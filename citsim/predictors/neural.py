@@ -7,6 +7,7 @@ import torch
 
 from citsim.models.batch import densify_plans, make_input
 from citsim.models.network import ConditionalNet
+from citsim.models.traced import TracedForward
 from citsim.predictors.base import NUM_MODES, Prediction, Predictor, check_inputs, default_targets
 from envs.area import PredictionArea
 from envs.scene import FUTURE_FRAMES, Scene
@@ -21,13 +22,15 @@ class NeuralPredictor(Predictor):
     """Wraps a ``ConditionalNet``: densifies the rough plans, predicts all K plans x N targets at once.
 
     ``area`` is the area of the vehicles the network was trained to predict (by default
-    the one ``citsim collect`` uses).
+    the one ``citsim collect`` uses). ``traced``: run the network as a TorchScript trace
+    (``citsim.models.traced``, built and checked here once); False runs it eagerly.
     """
 
-    def __init__(self, name: str, net: ConditionalNet, area: PredictionArea = PredictionArea()):
+    def __init__(self, name: str, net: ConditionalNet, area: PredictionArea = PredictionArea(), traced: bool = True):
         torch.set_num_threads(INFERENCE_THREADS)
         self.name = name
         self.net = net.eval()
+        self.forward = TracedForward(self.net) if traced else self.net
         self.conditional = net.spec.conditional
         self.area = area
 
@@ -48,6 +51,6 @@ class NeuralPredictor(Predictor):
         inp = make_input(scene.history[None], scene.history_mask[None], np.ones((1, scene.num_agents), bool),
                          np.zeros(len(targets), np.int64), targets, dense[None])
         with torch.inference_mode():
-            out = self.net(inp)
+            out = self.forward(inp)
         return Prediction(targets, out["mean"].numpy(), out["sigma"].numpy(), out["rho"].numpy(),
                           out["mode_logp"].exp().numpy())

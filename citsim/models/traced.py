@@ -1,0 +1,83 @@
+"""The network's forward as a TorchScript trace: the same operations, without Python between them.
+
+A trace records the operations of one call. Sizes the forward takes from tensor shapes stay
+symbolic in it, so ``ConditionalNet.forward`` takes every size from a shape (never ``len``) and
+branches only on its spec; a trace made on one input then runs inputs of any number of plans,
+vehicles and targets. ``TracedForward`` traces a network once, on a made-up scene, and checks the
+trace against the network on another scene of other sizes before it is used (it raises if they
+differ). The parameters stay the network's own tensors (the trace is not frozen), so changing the
+network's weights in place changes the trace's.
+
+Measured with ``experiments/bench_predictor.py --compile`` and in the planner's setting, where
+the sizes change every cycle: 12-17 % less CPU time per CiT/PiP call here. ``torch.compile`` was
+slower to build (36-179 s) and gained less (see the README).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+from torch import nn
+
+from citsim.models.batch import FUTURE_TIMES, ModelInput
+from citsim.models.network import ConditionalNet
+
+OUTPUTS = ("mean", "sigma", "rho", "mode_logp", "lat_logp", "lon_logp")
+TOLERANCE = dict(rtol=1e-5, atol=1e-5)
+
+
+class _OnFields(nn.Module):
+    """The network on ``ModelInput``'s fields, returning ``OUTPUTS`` as a tuple (what a trace takes)."""
+
+    def __init__(self, net: ConditionalNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, history, velocity, agent_mask, target_scene, target_agent, plans):
+        out = self.net(ModelInput(history, velocity, agent_mask, target_scene, target_agent, plans))
+        return tuple(out[name] for name in OUTPUTS)
+
+
+def _fields(inp: ModelInput) -> tuple[torch.Tensor, ...]:
+    return inp.history, inp.velocity, inp.agent_mask, inp.target_scene, inp.target_agent, inp.plans
+
+
+def example_input(plans: int, agents: int, seed: int) -> ModelInput:
+    """A made-up scene: ``agents`` slots (0 = the ego) on three lanes within +-40 m at 20-30 m/s, every
+    third other slot not tracked now, the tracked others the targets, and ``plans`` straight ego plans."""
+    gen = torch.Generator().manual_seed(seed)
+    now = torch.stack([torch.rand(agents, generator=gen) * 80 - 40, torch.randint(-1, 2, (agents,), generator=gen) * 4.0], 1)
+    now[0] = 0.0
+    velocity = torch.stack([20 + 10 * torch.rand(agents, generator=gen), torch.zeros(agents)], 1)
+    back = torch.arange(-15, 1, dtype=torch.float32)[:, None] * 0.2  # 16 history frames, 0.2 s apart
+    history = now[:, None] + velocity[:, None] * back
+    tracked = torch.arange(agents) % 3 != 2
+    targets = torch.nonzero(tracked & (torch.arange(agents) > 0))[:, 0]
+    times = torch.as_tensor(FUTURE_TIMES, dtype=torch.float32)
+    speeds = velocity[0, 0] + torch.linspace(-3, 3, plans)
+    plan_xy = torch.stack([speeds[:, None] * times, torch.linspace(-4, 4, plans)[:, None] * times / times[-1]], 2)
+    return ModelInput(history[None], velocity[None], tracked[None], torch.zeros_like(targets), targets, plan_xy[None])
+
+
+class TracedForward:
+    """``net(inp)`` as a trace: the same outputs (to 1e-5, checked at construction), less time per call."""
+
+    def __init__(self, net: ConditionalNet):
+        module = _OnFields(net.eval())
+        example, check = example_input(plans=9, agents=21, seed=0), example_input(plans=4, agents=8, seed=1)
+        with torch.no_grad(), warnings.catch_warnings():
+            # the tracer warns where Python values become constants (spec branches, the constant frame
+            # times) and that torch.jit.trace is deprecated (torch is pinned; the check below guards it)
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self._trace = torch.jit.trace(module, _fields(example), check_trace=False)
+            for name, got, want in zip(OUTPUTS, self._trace(*_fields(check)), module(*_fields(check))):
+                try:
+                    torch.testing.assert_close(got, want, **TOLERANCE)
+                except AssertionError as error:
+                    raise RuntimeError(f"the traced {name} differs from the network's on 4 plans x 8 slots: "
+                                       f"{error}") from None
+
+    def __call__(self, inp: ModelInput) -> dict[str, torch.Tensor]:
+        return dict(zip(OUTPUTS, self._trace(*_fields(inp))))
