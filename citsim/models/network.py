@@ -23,6 +23,10 @@ Forward pass for T targets and K ego plans (outputs batched as K x T):
    ego-centric grid (one grid per scene x plan), the fusion FCN, and the
    target's own cell read back and appended: Z+ = [Z, fused].
 6. Maneuver heads and the LSTM (128) Gaussian decoder.
+
+The predictor runs the forward as a trace (``citsim.models.traced``): every size comes from a tensor's
+shape (``x.shape[0]``, never ``len(x)``, which a trace keeps as a constant) and branches depend only on
+the spec.
 """
 
 from __future__ import annotations

@@ -8,9 +8,9 @@ trace against the network on another scene of other sizes before it is used (it 
 differ). The parameters stay the network's own tensors (the trace is not frozen), so changing the
 network's weights in place changes the trace's.
 
-Measured with ``experiments/bench_predictor.py --compile`` and in the planner's setting, where
-the sizes change every cycle: 12-17 % less CPU time per CiT/PiP call here. ``torch.compile`` was
-slower to build (36-179 s) and gained less (see the README).
+The trace runs the same operations as the network, so its outputs are the network's bit for bit
+(the check allows 1e-5); it saves the Python between them (``experiments/bench_predictor.py
+--compile trace``; figures and the torch.compile comparison in the README).
 """
 
 from __future__ import annotations
