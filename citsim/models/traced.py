@@ -47,7 +47,8 @@ def example_input(plans: int, agents: int, seed: int) -> ModelInput:
     """A made-up scene: ``agents`` slots (0 = the ego) on three lanes within +-40 m at 20-30 m/s, every
     third other slot not tracked now, the tracked others the targets, and ``plans`` straight ego plans."""
     gen = torch.Generator().manual_seed(seed)
-    now = torch.stack([torch.rand(agents, generator=gen) * 80 - 40, torch.randint(-1, 2, (agents,), generator=gen) * 4.0], 1)
+    lane = torch.randint(-1, 2, (agents,), generator=gen)
+    now = torch.stack([torch.rand(agents, generator=gen) * 80 - 40, lane * 4.0], 1)
     now[0] = 0.0
     velocity = torch.stack([20 + 10 * torch.rand(agents, generator=gen), torch.zeros(agents)], 1)
     back = torch.arange(-15, 1, dtype=torch.float32)[:, None] * 0.2  # 16 history frames, 0.2 s apart
@@ -70,7 +71,7 @@ class TracedForward:
             # the tracer warns where Python values become constants (spec branches, the constant frame
             # times) and that torch.jit.trace is deprecated (torch is pinned; the check below guards it)
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
-            warnings.simplefilter("ignore", DeprecationWarning)
+            warnings.filterwarnings("ignore", message=r"`torch\.jit\.trace", category=DeprecationWarning)
             self._trace = torch.jit.trace(module, _fields(example), check_trace=False)
             for name, got, want in zip(OUTPUTS, self._trace(*_fields(check)), module(*_fields(check))):
                 try:
