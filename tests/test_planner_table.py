@@ -57,7 +57,7 @@ def test_the_learned_area_comes_from_the_checkpoint():
     from envs.area import PredictionArea
 
     predictor = resolve_planner("cit").predictor(None)
-    assert predictor.area == PredictionArea(50.0, 50.0, lanes=1, lateral_m=None)  # what its data.json records
+    assert predictor.area == PredictionArea(50.0, 50.0, lateral_m=12.5)  # what its config's data records
 
 
 def imports_of(path: Path) -> set[str]:

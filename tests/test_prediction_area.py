@@ -12,7 +12,7 @@ from citsim.models.grid import extent_m
 from citsim.models.network import ConditionalNet
 from citsim.models.specs import MODEL_SPECS, model_spec
 from citsim.predictors.neural import NeuralPredictor
-from citsim.predictors.registry import load_predictor
+from citsim.predictors.registry import load_predictor, training_area
 from envs.area import AreaError, PredictionArea
 from envs.collect import CollectConfig
 from envs.plan import PLAN_TIMES
@@ -61,10 +61,16 @@ def test_on_the_old_4_m_grid_the_same_target_cannot_see_the_plan():
     np.testing.assert_array_equal(response(old, sc, plans(22.0, 0.0)), response(old, sc, plans(11.0, -10.5)))
 
 
-def test_shipped_cit_keeps_the_lane_area_its_data_recorded():
+def test_shipped_cit_answers_for_the_metric_area_its_data_recorded():
     shipped = load_predictor("cit")
-    assert shipped.area == PredictionArea(lanes=1, lateral_m=None)
+    assert shipped.area == CollectConfig().area
     assert answered_by_predictor(shipped, merge_scene()).tolist() == [False, True, False]
+
+
+def test_a_checkpoint_trained_on_lane_rule_data_keeps_that_area(tmp_path):
+    old_record = {"metadata": {"config": {"area_ahead_m": 40.0, "area_behind_m": 30.0, "area_lanes": 1}}}
+    area = training_area(tmp_path, {"data": {"train": [old_record, old_record]}})
+    assert area == PredictionArea(40.0, 30.0, lanes=1, lateral_m=None)
 
 
 def test_area_needs_exactly_one_lateral_rule():
