@@ -5,7 +5,8 @@
     .venv/bin/python experiments/predictors.py eval --split val --models cit cit_paper_grid ...
     .venv/bin/python experiments/predictors.py eval --split test --models cit pip cslstm   # once per reported model
     .venv/bin/python experiments/predictors.py eval --split test --shipped                 # citsim/weights/*
-    .venv/bin/python experiments/predictors.py table --split test --shipped                # the README's tables
+    .venv/bin/python experiments/predictors.py table --split test                          # the README's tables
+    .venv/bin/python experiments/predictors.py table --split val --tag variants --by-model # the variants' comparison
     .venv/bin/python experiments/predictors.py ship --models cit pip cslstm cit_v5         # runs -> citsim/weights
 
 Steps (each skips outputs that exist; training resumes unfinished runs):
@@ -39,6 +40,8 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -161,6 +164,27 @@ def _cell(value, fmt: str = "{:.2f}") -> str:
     return "-" if value is None else fmt.format(value)
 
 
+def model_table(results: list[dict], plan: str = "rough") -> str:
+    """One row per model: average RMSE / NLL per scenario, their mean, pooled lane-change recall, merge sensitivity."""
+    rows = [r for r in results if r["plan"] == plan]
+    scenario_names = list(dict.fromkeys(r["scenario"] for r in rows))
+    by_key = {(r["scenario"], r["model"]): r for r in rows}
+    lines = ["| model | " + " | ".join(f"{s} RMSE / NLL avg" for s in scenario_names)
+             + " | mean RMSE avg | lane-change recall, pooled | merge sensitivity, reactive (true diff.) |",
+             "|" + " --- |" * (len(scenario_names) + 4)]
+    for model in dict.fromkeys(r["model"] for r in rows):
+        cells = [by_key[(s, model)] for s in scenario_names]
+        confusion = np.sum([np.asarray(r["lateral_confusion"]) for r in cells], axis=0)
+        hits, changes = confusion[1, 1] + confusion[2, 2], confusion[1:].sum()
+        merge = by_key.get(("merge", model), {})
+        sens = (f"{_cell(merge.get('cf_sensitivity_error_reactive_m'))} "
+                f"({_cell(merge.get('cf_true_difference_reactive_m'))})")
+        lines.append(f"| {model} | " + " | ".join(f"{sum(r['rmse_m']) / 5:.2f} / {sum(r['nll']) / 5:.2f}" for r in cells)
+                     + f" | {np.mean([sum(r['rmse_m']) / 5 for r in cells]):.2f} | "
+                     f"{hits / changes:.2f} ({int(hits)} of {int(changes)}) | {sens} |")
+    return "\n".join(lines)
+
+
 def readme_table(results: list[dict], plan: str = "rough") -> str:
     """Per scenario and model: RMSE per horizon and on average, NLL on average, the lateral head, plan sensitivity."""
     head = ("| scenario | model | RMSE 1 s | 2 s | 3 s | 4 s | 5 s | RMSE avg | NLL avg | lane-change recall "
@@ -214,6 +238,8 @@ def main() -> int:
                         help="eval: the split (default: val; select on val, report test once per model)")
     parser.add_argument("--shipped", action="store_true", help=f"eval: the shipped weights {', '.join(SHIPPED)}")
     parser.add_argument("--plans", choices=("both", "rough", "full"), default="both")
+    parser.add_argument("--by-model", action="store_true",
+                        help="table: one row per model over the split's scenarios (the variants' comparison)")
     parser.add_argument("--tag", default="", help="eval/table/ship: suffix of the results files (several evaluations of one split)")
     args = parser.parse_args()
     if args.step == "collect":
@@ -230,6 +256,9 @@ def main() -> int:
     stem = results_stem(args.split, args.shipped, args.tag)
     if args.step == "table":
         results = json.loads((RESULTS / f"{stem}.json").read_text())
+        if args.by_model:
+            print(model_table(results))
+            return 0
         print(readme_table(results) + "\n", flush=True)
         if not all("per_episode" in r for r in results):
             sys.exit(f"{RESULTS / stem}.json: no per-episode sums (evaluated before they existed); run the eval "
