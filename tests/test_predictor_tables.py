@@ -37,6 +37,17 @@ def test_difference_tables_call_a_difference_whose_interval_holds_zero_a_tie():
     assert "| -1.00 [-1.00, -1.00] |" in pip  # NLL 1 against 2 in every episode
 
 
+def test_model_table_pools_lane_changes_over_scenarios_and_averages_their_rmse():
+    def result(model, scenario, rmse, confusion):
+        return {"model": model, "plan": "rough", "scenario": scenario, "rmse_m": [rmse] * 5, "nll": [1.0] * 5,
+                "lateral_confusion": confusion}
+    results = [result("cit", "merge", 2.0, [[90, 0, 0], [1, 3, 0], [0, 0, 0]]),
+               result("cit", "highway", 4.0, [[80, 5, 0], [0, 0, 0], [2, 0, 2]]),
+               {**result("cit", "merge", 9.0, [[0, 0, 0]] * 3), "plan": "full"}]
+    row = predictors.model_table(results).splitlines()[2]
+    assert row.startswith("| cit | 2.00 / 1.00 | 4.00 / 1.00 | 3.00 | 0.62 (5 of 8) |")
+
+
 @pytest.mark.slow
 def test_eval_and_table_steps_run_end_to_end(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(predictors, "DATA", tmp_path / "data")
