@@ -110,7 +110,7 @@ class MetricSums:
         self.correct += (best == true_mode).sum().item()
         self._lateral(logp, truth.lateral.numpy())
         self.targets += len(best)
-        cf = (meta["branch"] >= 0) & ~meta["branch_crashed"]
+        cf = meta["branch"] >= 0
         for i in np.nonzero(cf)[0]:
             self.cf_rows.append(((int(meta["source"][i]), int(meta["group"][i])), int(meta["branch"][i]),
                                  int(meta["agent_id"][i]),
@@ -284,7 +284,7 @@ def evaluate(model: ConditionalNet | Predictor, arrays: dict[str, np.ndarray], r
         if len(inp.target_scene) == 0:
             continue
         sample = idx[inp.target_scene.numpy()]
-        meta = {"branch": arrays["branch"][sample], "branch_crashed": arrays["branch_crashed"][sample],
+        meta = {"branch": arrays["branch"][sample],
                 "group": arrays["group"][sample], "source": arrays.get("source", np.zeros(n, np.int64))[sample],
                 "agent_id": arrays["agent_id"][sample, inp.target_agent.numpy()],
                 "episode_seed": arrays["episode_seed"][sample]}

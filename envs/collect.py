@@ -23,7 +23,7 @@ from envs.labels import LOOKBACK_S, check_rule, maneuver_labels
 from envs.plan import PLAN_TIMES, Plan
 from envs.scenarios import Scenario
 from envs.scene import FRAME_HZ, FUTURE_FRAMES, HISTORY_FRAMES, Scene
-from envs.world import World
+from envs.world import OBSTACLE_ID, World
 
 
 LABEL_LOOKBACK_FRAMES = int(round(LOOKBACK_S * FRAME_HZ))
@@ -93,8 +93,12 @@ def _tracks(frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]], ids: np.nda
 
 
 def build_sample(scene: Scene, past, future, config: CollectConfig, seed: int, frame: int, branch: int,
-                 group: int, crashed: bool) -> dict[str, np.ndarray]:
-    """One sample from a Scene, the frames up to it (``past``) and the 25 after it (``future``)."""
+                 group: int, crashed_ids: set[int], crashed: bool) -> dict[str, np.ndarray]:
+    """One sample from a Scene, the frames up to it (``past``) and the 25 after it (``future``).
+
+    ``crashed_ids``: the vehicles that crashed by the end of the future; ``crashed``: whether anyone
+    crashed within it.
+    """
     a = config.max_agents
     n = min(scene.num_agents, a)
     ids = scene.ids[:n]
@@ -143,6 +147,7 @@ def build_sample(scene: Scene, past, future, config: CollectConfig, seed: int, f
         "branch": np.int16(branch),
         "group": np.int64(group),
         "branch_crashed": np.bool_(crashed),
+        "crashed": pad(np.isin(ids, list(crashed_ids))),
     }
 
 
@@ -165,6 +170,11 @@ def _roll_branch(world: World, plan: Plan) -> tuple[list, bool]:
         crashed |= bool(world.step_frame())
         frames.append(world.vehicle_states())
     return frames, crashed
+
+
+def _crashed_ids(world: World, by_frame: int) -> set[int]:
+    """The vehicles of ``world`` that crashed at or before ``by_frame`` (obstacles are not vehicles)."""
+    return {i for c in world.collisions if round(c.time_s * FRAME_HZ) <= by_frame for i in c.ids if i != OBSTACLE_ID}
 
 
 def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tuple[list[dict], list[float], int]:
@@ -202,7 +212,7 @@ def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tup
     for t in range(HISTORY_FRAMES - 1, last - FUTURE_FRAMES + 1, config.stride):
         crashed = any(t < c <= t + FUTURE_FRAMES for c in crash_frames)
         samples.append(build_sample(scenes[t], _label_past(frames, t), frames[t + 1:t + 1 + FUTURE_FRAMES], config,
-                                    seed, t, -1, _group(seed, t), crashed))
+                                    seed, t, -1, _group(seed, t), _crashed_ids(world, t + FUTURE_FRAMES), crashed))
     return samples + branch_samples, spreads, crashed_branches
 
 
@@ -222,7 +232,7 @@ def _branches(world: World, frames, scene: Scene, config: CollectConfig, seed: i
         future, crashed = _roll_branch(branch, random_plan(branch, rng))
         crashed_count += crashed
         sample = build_sample(scene, _label_past(frames, world.frame), future, config, seed, world.frame, m,
-                              _group(seed, world.frame), crashed)
+                              _group(seed, world.frame), _crashed_ids(branch, branch.frame), crashed)
         samples.append(sample)
         if not crashed:
             finals.append(np.where(sample["is_target"][:, None], sample["future"][:, -1], np.nan))

@@ -40,8 +40,8 @@ from envs.scene import FUTURE_FRAMES, HISTORY_FRAMES, STATE_FIELDS
 
 MAGIC = b"CITSIMDS"
 END_MAGIC = b"CITSIMEND"
-FORMAT_VERSION = 2  # 2: a footer checksum, the metric prediction area, "cue" maneuver labels (envs.labels)
-READABLE_VERSIONS = (1, 2)  # 1: no footer checksum, lane-numbered area, CS-LSTM labels
+FORMAT_VERSION = 3  # 3: per-vehicle "crashed"; 2: a footer checksum, the metric area, "cue" labels (envs.labels)
+READABLE_VERSIONS = (1, 2, 3)  # 1: no footer checksum, lane-numbered area, CS-LSTM labels
 HEX64 = re.compile(r"[0-9a-f]{64}")
 DEFAULT_MAX_AGENTS = 32
 DEFAULT_CHUNK_SAMPLES = 512
@@ -85,6 +85,7 @@ def sample_fields(max_agents: int = DEFAULT_MAX_AGENTS) -> dict[str, Field]:
         "branch": Field("int16", ()),  # -1 factual, else counterfactual branch number
         "group": Field("int64", ()),  # samples sharing one history share a group id
         "branch_crashed": Field("bool", ()),  # someone crashed within this sample's future
+        "crashed": Field("bool", (a,)),  # this vehicle crashed by the end of this sample's future
     }
 
 
@@ -300,6 +301,9 @@ LABEL_RANGES = {"lateral_maneuver": len(LATERAL_MANEUVERS), "longitudinal_maneuv
 def check_sample_schema(reader: DatasetReader) -> int:
     """The file's agent slots, after checking every field against ``sample_fields`` (name, dtype, shape)."""
     agents = reader.fields.get("agent_id", Field("int64", (0,))).shape[:1] or (0,)
+    if reader.version < FORMAT_VERSION and "agent_id" in reader.fields:
+        raise DatasetError(f"{reader.path}: prediction samples of format version {reader.version}, which has no "
+                           f"per-vehicle crash flags; this citsim needs version {FORMAT_VERSION}: re-collect it")
     expected = sample_fields(agents[0])
     missing = [n for n in expected if n not in reader.fields]
     extra = [n for n in reader.fields if n not in expected]

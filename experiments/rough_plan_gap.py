@@ -26,7 +26,7 @@ from envs.dataset import read_samples  # noqa: E402
 
 def gaps(path: str) -> dict:
     arrays = read_samples(path)
-    kept = ~arrays["branch_crashed"]
+    kept = ~arrays["crashed"][:, 0]  # the ego did not crash
     future = arrays["future"][kept, 0].astype(np.float64)  # (N, 25, 2), the ego's
     start_velocity = arrays["history"][kept, 0, -1, 2:4].astype(np.float64)
     plans = {"samples_1hz": densify_plans(future[:, 4::5], start_velocity),

@@ -69,3 +69,26 @@ def test_branches_share_history_and_diverge_after():
         diverged |= np.ptp(ego_futures[:, -1], axis=0).max() > 1.0
     assert diverged  # different plans, different ego futures
     assert all(s >= 0.0 for s in spreads)
+
+
+def test_crashed_vehicles_are_flagged_and_only_they_stop_being_targets(tmp_path):
+    from citsim.training.data import load_samples
+    from envs.dataset import DatasetWriter, sample_fields
+
+    config = CollectConfig(counterfactual=3, branch_every=20)
+    samples, _, crashed_branches = collect_episode(builtin("merge_interactive").with_overrides(duration_s=12.0), 0,
+                                                   config)
+    data = stack_samples(samples, config.max_agents)
+    assert crashed_branches >= 1
+    crashed = data["crashed"] & data["agent_mask"]
+    assert not crashed[~data["branch_crashed"]].any()  # this episode has no crash outside the branches
+    assert crashed[data["branch_crashed"]].any(1).all()  # whoever crashed is flagged (here: the ego too)
+    path = tmp_path / "crash.citsim"
+    with DatasetWriter(path, sample_fields(config.max_agents)) as writer:
+        writer.append(data)
+    kept = load_samples(path)
+    assert not (kept["is_target"] & kept["crashed"]).any()
+    survivors = kept["branch_crashed"] & kept["is_target"].any(1)
+    assert survivors.any()  # a crash does not throw away the other targets' responses
+    everything = load_samples(path, crashed=True)
+    assert (everything["is_target"] & everything["crashed"]).any()

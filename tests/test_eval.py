@@ -36,6 +36,7 @@ def two_branches(offset: float = 3.0) -> dict[str, np.ndarray]:
     d["branch"][:] = [0, 1]
     d["group"][:] = 7
     d["branch_crashed"][:] = False
+    d["crashed"][:] = False
     return d
 
 
@@ -53,10 +54,13 @@ def test_constant_velocity_metrics_on_two_counterfactual_branches():
     assert evaluate(ConstantVelocity(), two_branches(0.5), rough=False)["cf_reactive_pairs"] == 0
 
 
-def test_crashed_branches_are_left_out_of_the_counterfactual_figures():
+def test_crashed_targets_are_left_out_of_the_counterfactual_figures(tmp_path):
+    path = tmp_path / "cf.citsim"
     d = two_branches()
-    d["branch_crashed"][1] = True
-    r = evaluate(ConstantVelocity(), d, rough=False)
+    d["branch_crashed"][1] = d["crashed"][1, 1] = True
+    with DatasetWriter(path, sample_fields(4)) as w:
+        w.append(d)
+    r = evaluate(ConstantVelocity(), load_samples(path), rough=False)
     assert r["cf_targets"] == 1 and "cf_pairs" not in r
 
 
@@ -109,7 +113,7 @@ def test_branches_of_different_files_are_not_paired(tmp_path):
 def test_crashed_samples_are_out_of_the_headline_figures_and_reported_on_request(tmp_path, capsys):
     path = tmp_path / "cf.citsim"
     d = two_branches(3.0)
-    d["branch_crashed"][1] = True  # the branch whose target ends up 3 m from constant velocity
+    d["branch_crashed"][1] = d["crashed"][1, 1] = True  # the target that ends up 3 m from constant velocity
     with DatasetWriter(path, sample_fields(4)) as w:
         w.append(d)
     assert len(load_samples(path)["branch"]) == 1 and len(load_samples(path, crashed=True)["branch"]) == 2

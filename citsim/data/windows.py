@@ -145,6 +145,7 @@ def _samples_at(b: _Block, t: int, max_agents: int, recording: int, rule: str) -
         "branch": np.full(n, -1, np.int16),
         "group": np.full(n, -1, np.int64),
         "branch_crashed": np.zeros(n, bool),
+        "crashed": np.zeros(mask.shape, bool),
     }
 
 

@@ -25,10 +25,11 @@ class Truth:
 def load_samples(paths, branches: bool = True, crashed: bool = False) -> dict[str, np.ndarray]:
     """Samples of one or more ``.citsim`` files whose ego future is complete and that have a target.
 
-    ``branches=False`` keeps the factual samples only (``branch == -1``). Samples where someone
-    crashed within the future (``branch_crashed``: highway-env's crashed vehicles steer and brake
-    erratically) are left out unless ``crashed``. An extra field ``source`` (index of the file)
-    tells samples of different files apart: group ids are unique within a file only.
+    ``branches=False`` keeps the factual samples only (``branch == -1``). Targets that crash by the
+    end of the future (``crashed``: highway-env's crashed vehicles steer and brake erratically) are
+    no targets unless ``crashed``; the others of that sample stay, as their response to what
+    happened is real. An extra field ``source`` (index of the file) tells samples of different
+    files apart: group ids are unique within a file only.
     """
     paths = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
     parts = [read_samples(p) for p in paths]
@@ -38,11 +39,11 @@ def load_samples(paths, branches: bool = True, crashed: bool = False) -> dict[st
             raise ValueError(f"{p}: {part['agent_id'].shape[1]} agent slots per sample, {paths[0]} has {agents}")
     arrays = {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
     arrays["source"] = np.concatenate([np.full(len(part["origin"]), i, np.int64) for i, part in enumerate(parts)])
+    if not crashed:
+        arrays["is_target"] = arrays["is_target"] & ~arrays["crashed"]
     usable = arrays["future_mask"][:, 0].all(1) & (arrays["is_target"] & arrays["agent_mask"]).any(1)
     if not branches:
         usable &= arrays["branch"] < 0
-    if not crashed:
-        usable &= ~arrays["branch_crashed"]
     if not usable.any():
         raise ValueError(f"{', '.join(map(str, paths))}: no usable sample (complete ego future and a target)")
     return subset(arrays, usable)
@@ -51,6 +52,12 @@ def load_samples(paths, branches: bool = True, crashed: bool = False) -> dict[st
 def subset(arrays: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, np.ndarray]:
     """The samples where ``keep`` is set."""
     return {name: a[keep] for name, a in arrays.items()}
+
+
+def restrict_targets(arrays: dict[str, np.ndarray], targets: np.ndarray) -> dict[str, np.ndarray]:
+    """Only the ``targets`` (samples, agents) remain targets; the samples left without a usable one are dropped."""
+    arrays = dict(arrays, is_target=arrays["is_target"] & targets)
+    return subset(arrays, target_mask(arrays, np.arange(len(arrays["origin"]))).any(1))
 
 
 def lateral_prior(arrays: dict[str, np.ndarray]) -> np.ndarray:

@@ -2,8 +2,8 @@
 
 A network is evaluated batched from its checkpoint (--model, --checkpoint); any other predictor,
 your own included (--predictor MODULE:NAME), through the Predictor contract, sample by sample.
-Samples where someone crashed are left out of every headline figure (--include-crashed reports
-them separately).
+Targets that crash within their future are left out of every headline figure (--include-crashed
+reports them separately); the sample's other targets stay.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from citsim.models.checkpoint import CheckpointError, load_model
 from citsim.open_loop_metrics import evaluate, markdown_table
 from citsim.predictors.registry import NETWORKS, PREDICTORS, check_predictor, checkpoint_folder, load_predictor, \
     own_predictor
-from citsim.training.data import lateral_prior, load_samples, subset, target_mask
+from citsim.training.data import lateral_prior, load_samples, restrict_targets, target_mask
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -33,8 +33,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rough-plan", action="store_true",
                         help="condition on a planner's kind of coarse candidate for the ego future, not the full one")
     parser.add_argument("--include-crashed", action="store_true",
-                        help="also report the samples where someone crashed (left out of every headline figure) "
-                             "separately, under 'crashed'")
+                        help="also report the targets that crash within their future (left out of every "
+                             "headline figure) separately, under 'crashed'")
     parser.add_argument("--prior-data", nargs="+",
                         help="training .citsim file(s) whose lateral class frequencies give lateral_ce_prior "
                              "(default: the checkpoint's recorded training files, where they exist)")
@@ -72,18 +72,18 @@ def main(args: argparse.Namespace) -> int:
     prior_files = _prior_files(args, config)
     prior = lateral_prior(load_samples(prior_files)) if prior_files else None
     arrays = load_samples(args.data, crashed=True)
-    crashed = arrays["branch_crashed"]
-    if crashed.all():
-        raise ValueError(f"{', '.join(args.data)}: every usable sample is a crashed one; nothing to evaluate")
-    every = np.arange(len(crashed))
+    crashed = target_mask(arrays, np.arange(len(arrays["origin"]))) & arrays["crashed"]
+    kept, crashed_only = restrict_targets(arrays, ~crashed), restrict_targets(arrays, crashed)
+    if not len(kept["origin"]):
+        raise ValueError(f"{', '.join(args.data)}: every usable target crashes; nothing to evaluate")
     result = {"model": args.model or args.predictor, "plan": "rough" if args.rough_plan else "full",
               "data": [str(p) for p in args.data], "prior_data": prior_files,
-              **evaluate(model, subset(arrays, ~crashed), rough=args.rough_plan, batch_size=args.batch_size,
+              **evaluate(model, kept, rough=args.rough_plan, batch_size=args.batch_size,
                          progress=True, lateral_prior=prior),
-              "excluded_crashed_samples": int(crashed.sum()),
-              "excluded_crashed_targets": int(target_mask(arrays, every)[crashed].sum())}
+              "excluded_crashed_samples": len(arrays["origin"]) - len(kept["origin"]),
+              "excluded_crashed_targets": int(crashed.sum())}
     if args.include_crashed and crashed.any():
-        result["crashed"] = evaluate(model, subset(arrays, crashed), rough=args.rough_plan,
+        result["crashed"] = evaluate(model, crashed_only, rough=args.rough_plan,
                                      batch_size=args.batch_size, lateral_prior=prior)
     print(json.dumps(result, indent=2) if args.json else markdown_table([result]))
     return 0
