@@ -66,6 +66,8 @@ SCENARIOS = {
     "highway": ("highway", 0.0, 1, {"train": 6, "val": 2, "test": 12}),
     "exit": ("exit", 0.0, 1, {"train": 6, "val": 2, "test": 12}),
     "merge_interactive": ("merge_interactive", 0.0, 3, {"train": 12, "val": 2, "test": 10}),
+    "lane_drop": ("lane_drop", 0.0, 3, {"train": 10, "val": 2, "test": 10}),
+    "exit_interactive": ("exit_interactive", 0.0, 3, {"train": 10, "val": 2, "test": 10}),
     "merge_narrow": (str(VARIANTS / "merge_narrow.toml"), NOISE_M, 3, {"train": 8, "val": 2, "test": 0}),
     "highway_narrow": (str(VARIANTS / "highway_narrow.toml"), NOISE_M, 1, {"train": 4, "val": 0, "test": 0}),
     "highway_weaving": (str(VARIANTS / "highway_weaving.toml"), NOISE_M, 0, {"train": 24, "val": 4, "test": 12}),

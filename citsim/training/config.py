@@ -38,7 +38,7 @@ class TrainSettings:
     threads: int = 1
     max_minutes: float = 15.0  # stop after the epoch that passes this
     branches: bool = True  # train on counterfactual branch samples too (False: factual only)
-    crashed: bool = False  # train on samples where someone crashed too (highway-env's crashed vehicles are erratic)
+    crashed: bool = False  # train on the vehicles that crash too (highway-env's crashed vehicles are erratic)
     lateral_balance: float = 0.0  # lateral cross-entropy class weights: frequency ** -this (0: none, 1: balanced)
 
 
