@@ -21,9 +21,11 @@ class PlannerConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ProposalConfig:
-    num_candidates: int = 12  # the first K entries of planners.proposal.CATALOGUE
+    num_candidates: int = 14  # the first K entries of planners.proposal.CATALOGUE
     lane_change_s: float = 3.5  # duration of a lane change
     recentre_s: float = 2.5  # time to come back to the lane centre when keeping a lane
+    lean_m: float = 1.0  # "lean" candidates drift this far off the lane centre towards the goal lanes ...
+    lean_s: float = 1.5  # ... over this long
     cruise_accel: float = 1.5  # m/s^2 towards a higher target speed
     cruise_decel: float = 2.0  # m/s^2 towards a lower target speed
     accelerate_accel: float = 2.5  # m/s^2 for the "accelerate" candidates

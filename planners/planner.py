@@ -22,7 +22,7 @@ from envs.road import RoadLayout
 from envs.scene import FRAME_DT, Scene
 from planners.config import PlannerConfig
 from planners.fallback import brake_in_lane, report
-from planners.proposal import CATALOGUE, FRAME_TIMES, EgoState, Proposals, propose
+from planners.proposal import CATALOGUE, FRAME_TIMES, LATERAL, EgoState, Proposals, propose
 from planners.query import query
 from planners.refine import Refined, RefineError, TrajectoryRefiner
 from planners.scoring import MODE_BUCKETS, CostModel, Scores, goal_lanes, road_inputs
@@ -94,7 +94,7 @@ class Planner:
             clock = now
 
         ego = EgoState.from_scene(scene)
-        proposals = propose(scene, self.layout, self.desired_speed, self.config.proposal)
+        proposals = propose(scene, self.layout, self.desired_speed, self.config.proposal, self._goal_lanes)
         lap("propose")
         decision = Decision(plan=self._fallback_plan(ego), proposals=proposals, origin=scene.origin, timing_ms=timing)
         try:
@@ -130,7 +130,7 @@ class Planner:
 
     def _choose(self, decision: Decision) -> None:
         scores, config = decision.scores, self.config
-        changing = np.array([CATALOGUE[key][0] != "keep" for key in decision.proposals.keys], dtype=bool)
+        changing = np.array([LATERAL[CATALOGUE[key][0]] != 0 for key in decision.proposals.keys], dtype=bool)
         safe = (scores.risk <= config.risk_bound) & (~changing | (scores.risk <= config.change_risk_bound))
         if self.lane_change_target is not None:  # commitment: abort only when continuing is the riskier
             going_on = decision.proposals.target_lane == self.lane_change_target

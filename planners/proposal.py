@@ -8,6 +8,13 @@ target lane's leader, or before the lane's end), brake, brake hard
 (constant deceleration). The first K entries form the candidate set; a
 lane change is proposed only where the target lane exists and lies next
 to the ego's lane over the whole change.
+
+"lean" keeps the lane but drifts ``lean_m`` towards the next lane on the
+way to the goal lanes (where the ego is not in one and that lane lies
+alongside): it shows the neighbours that the ego means to change lanes
+without entering their lane, as a driver does before a zipper merge. How
+they answer is what a conditional predictor can tell and a marginal one
+cannot.
 """
 
 from __future__ import annotations
@@ -21,12 +28,13 @@ from envs.road import RoadLayout
 from envs.scene import FRAME_DT, FUTURE_FRAMES, Scene
 from planners.config import ProposalConfig
 
-LATERAL = {"keep": 0, "left": -1, "right": 1}  # lane number offset; "left" = lane number decreases
+LATERAL = {"keep": 0, "left": -1, "right": 1, "lean": 0}  # lane number offset; "left" = lane number decreases
 # (lateral, speed profile) in priority order: the first K form the candidate set.
 CATALOGUE = (
     ("keep", "cruise"), ("keep", "hold"), ("keep", "brake"), ("left", "cruise"), ("right", "cruise"),
     ("keep", "slow"), ("keep", "hard_brake"), ("left", "slow"), ("right", "slow"), ("keep", "accelerate"),
-    ("left", "accelerate"), ("right", "accelerate"), ("left", "hold"), ("right", "hold"),
+    ("left", "accelerate"), ("right", "accelerate"), ("lean", "hold"), ("lean", "brake"), ("left", "hold"),
+    ("right", "hold"),
 )
 FRAME_TIMES = np.arange(1, FUTURE_FRAMES + 1) * FRAME_DT  # 0.2 .. 5.0 s
 ADJACENT_TOLERANCE_M = 0.5  # two lanes are neighbours where their centres are a lane width +- this apart
@@ -126,12 +134,25 @@ def distance_along(v0: float, speeds: np.ndarray) -> np.ndarray:
     return np.cumsum(0.5 * (previous + speeds) * FRAME_DT, axis=1)
 
 
-def lateral_path(layout: RoadLayout, ego: EgoState, lane: int, xs: np.ndarray, duration_s: float) -> np.ndarray:
-    """(F,) y that blends from the ego's offset to lane ``lane``'s centre over ``duration_s``."""
+def lateral_path(layout: RoadLayout, ego: EgoState, lane: int, xs: np.ndarray, duration_s: float,
+                 offset_m: float = 0.0) -> np.ndarray:
+    """(F,) y that blends from the ego's offset to ``offset_m`` off lane ``lane``'s centre over ``duration_s``."""
     u = np.clip(FRAME_TIMES / duration_s, 0.0, 1.0)
     blend = u * u * (3.0 - 2.0 * u)
     offset_now = ego.position[1] - float(layout.lane_centre_y(lane, ego.position[0]))
-    return layout.lane_centre_y(lane, xs) + offset_now * (1.0 - blend)
+    return layout.lane_centre_y(lane, xs) + offset_now * (1.0 - blend) + offset_m * blend
+
+
+def lean_offset(layout: RoadLayout, ego: EgoState, xs: np.ndarray, goal_lanes: np.ndarray, lean_m: float) -> float:
+    """The signed y offset (m) of a lean towards the goal lanes; 0 where the ego is in one or no lane is alongside."""
+    if ego.lane in goal_lanes:
+        return 0.0
+    nearest = int(goal_lanes[np.argmin(np.abs(goal_lanes - ego.lane))])
+    towards = ego.lane + int(np.sign(nearest - ego.lane))
+    if not lane_change_allowed(layout, ego.lane, towards, xs, float(FRAME_TIMES[-1])):
+        return 0.0
+    side = np.sign(float(layout.lane_centre_y(towards, ego.position[0]) - layout.lane_centre_y(ego.lane, ego.position[0])))
+    return float(side * lean_m)
 
 
 def lane_change_allowed(layout: RoadLayout, from_lane: int, to_lane: int, xs: np.ndarray, change_s: float) -> bool:
@@ -164,8 +185,9 @@ def _targets(profile: str, v0: float, desired: float, c: ProposalConfig) -> tupl
     }[profile]
 
 
-def propose(scene: Scene, layout: RoadLayout, desired_speed: float, config: ProposalConfig) -> Proposals:
-    """The candidate set for the ego of ``scene`` (world coordinates)."""
+def propose(scene: Scene, layout: RoadLayout, desired_speed: float, config: ProposalConfig,
+            goal_lanes: np.ndarray) -> Proposals:
+    """The candidate set for the ego of ``scene`` (world coordinates); ``goal_lanes``: where the route ends."""
     if not 1 <= config.num_candidates <= len(CATALOGUE):
         raise ValueError(f"proposal.num_candidates must be in [1, {len(CATALOGUE)}], got {config.num_candidates}")
     ego = EgoState.from_scene(scene)
@@ -184,7 +206,12 @@ def propose(scene: Scene, layout: RoadLayout, desired_speed: float, config: Prop
         duration = change_duration(layout, ego, int(lanes[i]), config) if lateral else config.recentre_s
         if lateral and not lane_change_allowed(layout, ego.lane, int(lanes[i]), xs[i], duration):
             continue
-        ys = lateral_path(layout, ego, int(lanes[i]), xs[i], duration)
+        offset = 0.0
+        if CATALOGUE[key][0] == "lean":
+            offset, duration = lean_offset(layout, ego, xs[i], goal_lanes, config.lean_m), config.lean_s
+            if not offset:
+                continue
+        ys = lateral_path(layout, ego, int(lanes[i]), xs[i], duration, offset)
         rough.append(np.stack([xs[i], ys], axis=1)[ROUGH_FRAME_INDEX])
         kept.append(i)
     kept = np.array(kept, dtype=np.int64)

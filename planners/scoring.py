@@ -270,7 +270,11 @@ def top_modes(prediction: Prediction) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def road_inputs(layout: RoadLayout, positions: np.ndarray, target_lane: np.ndarray, ego_length: float,
                 goal_lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per candidate: target-lane centre y (K, F), off-road flags (K, F), lanes from the goal at the end (K,)."""
+    """Per candidate: target-lane centre y (K, F), off-road flags (K, F), lanes from the goal at the end (K,).
+
+    Lanes from the goal count whole lanes, less the share of a lane width (at most half) by which the
+    final position lies off its lane's centre towards the goal: a lean is a step along the route.
+    """
     x, y = positions[..., 0], positions[..., 1]
     lane_y = np.stack([layout.lane_centre_y(int(lane), x[i]) for i, lane in enumerate(target_lane)])
     lanes = np.arange(layout.main_lanes + 1)
@@ -281,8 +285,16 @@ def road_inputs(layout: RoadLayout, positions: np.ndarray, target_lane: np.ndarr
     exists = np.array([layout.lane_exists(int(lane), float(xf)) for lane, xf in zip(nearest.ravel(), front.ravel())])
     offroad = (distance > layout.lane_width / 2 + 0.5) | ~exists.reshape(x.shape)
     final = nearest[:, -1]
-    route = np.min(np.abs(final[:, None] - goal_lanes[None]), axis=1)
-    return lane_y, offroad.astype(np.float64), route.astype(np.float64)
+    to_goal = final[:, None] - goal_lanes[None]
+    closest = np.argmin(np.abs(to_goal), axis=1)
+    lanes_left = np.abs(to_goal[np.arange(len(final)), closest]).astype(np.float64)
+    towards = final - np.sign(to_goal[np.arange(len(final)), closest])  # the next lane on the way (itself if there)
+    x_end, y_end = x[:, -1], y[:, -1]
+    here = np.array([float(layout.lane_centre_y(int(f), xe)) for f, xe in zip(final, x_end)])
+    there = np.array([float(layout.lane_centre_y(int(t), xe)) for t, xe in zip(towards, x_end)])
+    lean = np.clip((y_end - here) * np.sign(there - here) / layout.lane_width, 0.0, 0.5)
+    route = np.where(lanes_left > 0, lanes_left - lean, 0.0)
+    return lane_y, offroad.astype(np.float64), route
 
 
 def goal_lanes(layout: RoadLayout) -> np.ndarray:

@@ -13,6 +13,7 @@ from envs.scenarios import builtin
 from planners.config import PlannerConfig, PlannerConfigError, load_planner_config
 from planners.planner import Planner
 from planners.proposal import CATALOGUE, propose
+from planners.scoring import goal_lanes, road_inputs
 from citsim.predictors.base import Predictor
 from planners.query import PredictionError
 from planners.registry import PLANNER_NAMES, PlannerError, resolve_planner
@@ -114,21 +115,42 @@ def test_lane_changes_are_only_proposed_into_existing_lanes(layout):
 def test_k_selects_the_first_catalogue_entries():
     config = PlannerConfig().proposal
     nine = propose(scene(ego_lane=1, ego_speed=DESIRED), highway_layout(), DESIRED,
-                   dataclasses.replace(config, num_candidates=9))
+                   dataclasses.replace(config, num_candidates=9), goal_lanes(highway_layout()))
     assert nine.labels == ["/".join(entry) for entry in CATALOGUE[:9]]
     with pytest.raises(ValueError, match="num_candidates"):
         propose(scene(ego_lane=1, ego_speed=DESIRED), highway_layout(), DESIRED,
-                dataclasses.replace(config, num_candidates=0))
+                dataclasses.replace(config, num_candidates=0), goal_lanes(highway_layout()))
 
 
 def test_no_lane_change_off_the_merge_ramp_before_it_meets_the_main_road():
     merge = build_road(builtin("merge"), np.random.RandomState(0))
     ramp = merge.main_lanes  # lane number of the ramp / acceleration lane
     on_ramp = scene(ego_lane=ramp, ego_speed=20.0, ego_x=100.0, ego_y=float(merge.lane_centre_y(ramp, 100.0)))
-    assert not any(label.startswith("left/") for label in propose(on_ramp, merge, 25.0, PlannerConfig().proposal).labels)
+    config, goals = PlannerConfig().proposal, goal_lanes(merge)
+    assert not any(label.startswith(("left/", "lean/")) for label in propose(on_ramp, merge, 25.0, config, goals).labels)
     alongside = scene(ego_lane=ramp, ego_speed=20.0, ego_x=240.0, ego_y=float(merge.lane_centre_y(ramp, 240.0)))
-    labels = propose(alongside, merge, 25.0, PlannerConfig().proposal).labels
+    labels = propose(alongside, merge, 25.0, config, goals).labels
     assert any(label.startswith("left/") for label in labels) and not any(label.startswith("right/") for label in labels)
+
+
+def test_a_lean_drifts_towards_the_goal_lane_inside_its_own_lane_and_counts_as_route_progress():
+    merge = build_road(builtin("merge"), np.random.RandomState(0))
+    ramp = merge.main_lanes
+    alongside = scene(ego_lane=ramp, ego_speed=20.0, ego_x=240.0, ego_y=float(merge.lane_centre_y(ramp, 240.0)))
+    proposals = propose(alongside, merge, 25.0, PlannerConfig().proposal, goal_lanes(merge))
+    lean = proposals.labels.index("lean/hold")
+    x, y = proposals.rough[lean, -1]
+    centre, main = float(merge.lane_centre_y(ramp, x)), float(merge.lane_centre_y(ramp - 1, x))
+    assert proposals.target_lane[lean] == ramp
+    assert abs(y - centre) == pytest.approx(1.0, abs=0.01) and abs(y - main) < abs(centre - main)  # 1 m over
+    keep = proposals.labels.index("keep/hold")
+    positions = np.repeat(proposals.rough[[keep, lean], -1:], 25, axis=1)  # (2, F, 2): only the end counts
+    route = road_inputs(merge, positions, proposals.target_lane[[keep, lean]], 5.0, goal_lanes(merge))[2]
+    assert route.tolist() == pytest.approx([1.0, 0.75], abs=0.01)
+    highway = highway_layout()  # every lane a goal lane: no lean
+    labels = propose(scene(ego_lane=1, ego_speed=DESIRED), highway, DESIRED, PlannerConfig().proposal,
+                     goal_lanes(highway)).labels
+    assert not any(label.startswith("lean/") for label in labels)
 
 
 def test_timing_covers_every_stage(layout):
