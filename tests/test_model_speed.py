@@ -74,15 +74,18 @@ def test_shipped_weights_match_the_reference(name):
     assert_same(load_predictor(name).net, scene_input())
 
 
-def test_single_vector_pooling_equals_the_grid_convolutions_on_and_off_the_grid():
-    pool = randomised(lambda: SocialPooling(16, 8, 4, 3), 2)
-    n = 300
-    features = torch.randn(n, 16)
-    rel = torch.stack([torch.rand(n) * 130 - 65, torch.rand(n) * 30 - 15], 1)  # about a sixth off the grid
-    valid = torch.rand(n) > 0.1
+@pytest.mark.parametrize("pool_rows", [1, 3, 5])
+def test_single_vector_pooling_equals_the_grid_convolutions_on_and_off_the_grid(pool_rows):
+    """3 vectors at each of 300 positions (about a sixth off the grid, some at its edges) in 900 grids."""
+    pool = randomised(lambda: SocialPooling(16, 8, 4, pool_rows), 2)
+    k, n = 3, 300
+    features = torch.randn(k, n, 16)
+    rel = torch.stack([torch.rand(n) * 130 - 65, torch.rand(n) * 30 - 15], 1)
+    rel[:4] = torch.tensor([[-49.9, -9.9], [49.9, 9.9], [-49.9, 9.9], [49.9, -9.9]])  # the corner cells
     with torch.inference_mode():
-        torch.testing.assert_close(pool.forward_single(features, rel, valid),
-                                   pool(features, torch.arange(n), rel, valid, n), **TOL)
+        grids = pool(features.flatten(0, 1), torch.arange(k * n), rel.repeat(k, 1), torch.ones(k * n, dtype=torch.bool),
+                     k * n)
+        torch.testing.assert_close(pool.forward_single(features, rel), grids.view(k, n, *grids.shape[1:]), **TOL)
 
 
 @pytest.mark.parametrize("name", sorted(MODEL_SPECS))

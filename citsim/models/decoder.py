@@ -59,22 +59,33 @@ class ManeuverDecoder(nn.Module):
         self.gates_hidden = nn.Parameter(torch.empty(hidden, 4 * hidden).uniform_(-hidden ** -0.5, hidden ** -0.5))
         self.out = nn.Linear(hidden, frames_per_step * GAUSS_PARAMS)
         self.register_buffer("codes", mode_codes(), persistent=False)
-        gates = torch.arange(4 * hidden).view(4, hidden)  # stored order i, f, g, o
-        self.register_buffer("step_order", gates[[0, 1, 3, 2]].reshape(-1), persistent=False)
         times = torch.arange(1, FUTURE_FRAMES + 1, dtype=torch.float32) * FRAME_DT
         self.register_buffer("sigma_floor", (MIN_SIGMA + sigma_floor_growth * times)[:, None], persistent=False)
 
+    def _ifog(self, x: torch.Tensor, dim: int) -> torch.Tensor:
+        """``x`` with its gate blocks along ``dim`` (stored order i, f, g, o) in the steps' order i, f, o, g."""
+        i_f, g, o = x.split([2 * self.hidden, self.hidden, self.hidden], dim)
+        return torch.cat([i_f, o, g], dim)
+
     def _run_lstm(self, gates_in: torch.Tensor, w_hidden: torch.Tensor) -> torch.Tensor:
-        """(B, 4H) constant input gates and (H, 4H) hidden weights, columns i, f, o, g -> states (steps, B, H)."""
-        sigmoids = 3 * self.hidden
-        states, c = [], None
-        for step in range(self.steps):
-            gates = gates_in if step == 0 else torch.addmm(gates_in, states[-1], w_hidden)  # h_0 = 0
-            i, f, o = torch.sigmoid(gates[:, :sigmoids]).chunk(3, 1)
-            new = i * torch.tanh(gates[:, sigmoids:])
-            c = new if c is None else torch.addcmul(new, f, c)
-            states.append(o * torch.tanh(c))
-        return torch.stack(states)
+        """(B, 4H) constant input gates and (H, 4H) hidden weights, columns i, f, o, g -> states (steps, B, H).
+
+        The states are written into one preallocated tensor and each step's gates into one reused buffer
+        (``addmm(out=)``, activations in place), so a step allocates only its cell state.
+        """
+        h, sigmoids = self.hidden, 3 * self.hidden
+        states = gates_in.new_empty(self.steps, gates_in.shape[0], h)
+        act = torch.sigmoid(gates_in[:, :sigmoids])  # step 0: h_0 = c_0 = 0, so the gates are the input's
+        c = act[:, :h] * torch.tanh(gates_in[:, sigmoids:])
+        torch.mul(act[:, 2 * h:], torch.tanh(c), out=states[0])
+        gates = torch.empty_like(gates_in)
+        for step in range(1, self.steps):
+            torch.addmm(gates_in, states[step - 1], w_hidden, out=gates)
+            gates[:, :sigmoids].sigmoid_()
+            gates[:, sigmoids:].tanh_()
+            c = torch.addcmul(gates[:, :h] * gates[:, sigmoids:], gates[:, h:2 * h], c)
+            torch.mul(gates[:, 2 * h:sigmoids], torch.tanh(c), out=states[step])
+        return states
 
     def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
         """z (B, in_dim); position, velocity (B, 2) now -> mean (B, 6, 25, 2), sigma, rho, mode_logp (B, 6)."""
@@ -82,10 +93,9 @@ class ManeuverDecoder(nn.Module):
         lat = torch.log_softmax(self.lateral(z), -1)
         lon = torch.log_softmax(self.longitudinal(z), -1)
         mode_logp = (lat[:, :, None] + lon[:, None, :]).reshape(b, NUM_MODES)
-        order = self.step_order
-        gates = (F.linear(z, self.gates_in.weight[order], self.gates_in.bias[order])[:, None]
-                 + F.linear(self.codes, self.gates_code.weight[order])[None])  # (B, 6, 4H)
-        h = self._run_lstm(gates.reshape(b * NUM_MODES, -1), self.gates_hidden[:, order])  # (steps, B*6, H)
+        gates = (F.linear(z, self._ifog(self.gates_in.weight, 0), self._ifog(self.gates_in.bias, 0))[:, None]
+                 + F.linear(self.codes, self._ifog(self.gates_code.weight, 0))[None])  # (B, 6, 4H)
+        h = self._run_lstm(gates.reshape(b * NUM_MODES, -1), self._ifog(self.gates_hidden, 1))  # (steps, B*6, H)
         o = self.out(h).view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
         o = o.permute(4, 1, 2, 0, 3).reshape(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)  # contiguous per parameter
         step = o[:2] + (velocity * FRAME_DT).T[:, :, None, None]

@@ -169,10 +169,8 @@ class ConditionalNet(nn.Module):
         times = torch.as_tensor(FUTURE_TIMES, dtype=tar_pos.dtype)
         cv_path = tar_pos[:, None] + tar_vel[:, None] * times[:, None]  # (T, 25, 2)
         rel_plan = inp.plans[ts, :k].transpose(0, 1) - cv_path[None]  # (K, T, 25, 2)
-        n = k * ts.shape[0]
-        xi_ego = self.plan_encoder(rel_plan.reshape(n, *rel_plan.shape[2:]))
-        ego_rel = (now[ts, 0] - tar_pos).repeat(k, 1)
-        graph = self.future_pool.forward_single(xi_ego, ego_rel, torch.ones(n, dtype=torch.bool))
+        xi_ego = self.plan_encoder(rel_plan.flatten(0, 1)).view(k, ts.shape[0], -1)
+        graph = self.future_pool.forward_single(xi_ego, now[ts, 0] - tar_pos).flatten(0, 1)
         return self._with_channel(graph, self.future_channel, xi_tar.repeat(k, 1))
 
     def _intention(self, parts: list[tuple[torch.Tensor, torch.Tensor | None]]) -> torch.Tensor:

@@ -51,40 +51,46 @@ class SocialPooling(nn.Module):
         maps = F.pad(maps, (0, 0, 0, short), value=-torch.inf) if short else maps
         return maps.view(*maps.shape[:2], self.out_rows, self.pool_rows, GRID_COLS).amax(3)
 
-    def forward_single(self, features: torch.Tensor, rel_xy: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """``forward(features, arange(P), rel_xy, valid, P)``: one vector (P, in_dim) per grid, P grids."""
-        n = features.shape[0]
+    def forward_single(self, features: torch.Tensor, rel_xy: torch.Tensor) -> torch.Tensor:
+        """K x T grids, grid (k, t) holding one vector, ``features`` (K, T, in_dim), at ``rel_xy[t]`` (T, 2):
+        ``forward``'s maps (K, T, D, H', W'). Everything that depends only on the position is computed once per
+        position, not once per grid."""
+        k, t = features.shape[:2]
         cell, inside = cell_index(rel_xy, self.cell_m)
-        vector = leaky(self.embed(features)) * (valid & inside)[:, None]  # a vector off the grid is a zero one
-        row, col = cell // GRID_COLS, cell % GRID_COLS
+        vector = leaky(self.embed(features)) * inside[:, None]  # a vector off the grid is a zero one
+        row, col = cell // GRID_COLS, cell % GRID_COLS  # (T,)
         (r1, _), (r2, _) = self.conv1.padding, self.conv2.padding  # "same" convolutions: kernel 2 r + 1
         reach = r1 + r2  # how far from the vector's cell the second convolution's output changes
         span = 2 * (reach + r2) + 1  # the first convolution's output the second one reads there
         # the first convolution: its bias everywhere plus the flipped kernel times the vector around its cell
-        w1 = self.conv1.weight
-        impulse = torch.einsum("oiuv,pi->pouv", w1, vector).flip(2, 3)  # (P, D, 2 r1 + 1, 2 r1 + 1)
-        window = self.conv1.bias[None, :, None, None].repeat(n, 1, span, span)
+        impulse = torch.einsum("oiuv,kti->ktouv", self.conv1.weight, vector).flip(3, 4)  # (K, T, D, 2 r1 + 1, ..)
+        window = self.conv1.bias[:, None, None].repeat(k, t, 1, span, span)
         centre = slice(reach + r2 - r1, reach + r2 + r1 + 1)
-        window[:, :, centre, centre] += impulse
+        window[..., centre, centre] += impulse
         offsets = torch.arange(span) - (reach + r2)
-        rows, cols = row[:, None] + offsets, col[:, None] + offsets  # (P, span) grid cells of the window
+        rows, cols = row[:, None] + offsets, col[:, None] + offsets  # (T, span) grid cells of the window
         on_grid = ((rows >= 0) & (rows < GRID_ROWS))[:, :, None] & ((cols >= 0) & (cols < GRID_COLS))[:, None, :]
         window = leaky(window) * on_grid[:, None]  # the second convolution's zero padding off the grid
-        near = F.conv2d(window, self.conv2.weight, self.conv2.bias)  # (P, D, 2 reach + 1, 2 reach + 1)
+        near = F.conv2d(window.flatten(0, 1), self.conv2.weight, self.conv2.bias)  # (K T, D, 2 reach + 1, ..)
         # the empty grid's maps, with the pooled rows around the vector recomputed from its neighbourhood
         empty = leaky(self.conv1.bias)[None, :, None, None].expand(1, -1, GRID_ROWS, GRID_COLS)
         far = self.conv2(empty)[0]  # (D, R, C)
-        pooled = self._pool(leaky(far)[None]).expand(n, -1, -1, -1).clone()  # (P, D, R', C)
         rows_per, groups = self.pool_rows, min((2 * reach + self.pool_rows - 1) // self.pool_rows + 1, self.out_rows)
-        first = torch.clamp((row - reach).clamp(min=0) // rows_per, max=self.out_rows - groups)  # (P,) group
-        local = first[:, None] * rows_per + torch.arange(groups * rows_per)  # (P, G * rows) grid rows
-        maps = F.pad(far[:, local.clamp(max=GRID_ROWS - 1)].transpose(0, 1), (reach, reach, reach, reach))
+        first = torch.clamp((row - reach).clamp(min=0) // rows_per, max=self.out_rows - groups)  # (T,) group
+        local = first[:, None] * rows_per + torch.arange(groups * rows_per)  # (T, G * rows) grid rows
+        band = far.index_select(1, local.clamp(max=GRID_ROWS - 1).flatten()).view(-1, t, *local.shape[1:], GRID_COLS)
+        band = F.pad(band.transpose(0, 1), (reach, reach, reach, reach))  # (T, D, G rows + 2 reach, C + 2 reach)
+        width = band.shape[-1]
         around = torch.arange(2 * reach + 1)
-        at_rows = (row - first * rows_per)[:, None] + around  # the window's rows in ``maps`` (margin included)
-        maps[torch.arange(n)[:, None, None], :, at_rows[:, :, None], (col[:, None] + around)[:, None, :]] = \
-            near.permute(0, 2, 3, 1)
-        maps = leaky(maps[:, :, reach:-reach, reach:-reach])
-        maps = maps.masked_fill((local >= GRID_ROWS)[:, None, :, None], -torch.inf)  # beyond the last row
-        changed = maps.view(n, -1, groups, rows_per, GRID_COLS).amax(3)  # (P, D, G, C)
-        pooled[torch.arange(n)[:, None], :, first[:, None] + torch.arange(groups)] = changed.transpose(1, 2)
-        return pooled
+        at_rows = (row - first * rows_per)[:, None] + around  # the window's rows in ``band`` (margin included)
+        at = (at_rows[:, :, None] * width + (col[:, None] + around)[:, None, :]).flatten(1)  # (T, window cells)
+        maps = band.flatten(2).expand(k, -1, -1, -1).clone()
+        maps.scatter_(3, at[None, :, None].expand(k, -1, maps.shape[2], -1), near.view(k, t, near.shape[1], -1))
+        maps = leaky(maps.view(k, *band.shape)[..., reach:-reach, reach:-reach])
+        beyond = torch.zeros(local.shape).masked_fill(local >= GRID_ROWS, -torch.inf)  # rows past the last
+        maps = maps + beyond[:, None, :, None]
+        changed = maps.view(k, t, -1, groups, rows_per, GRID_COLS).amax(4).flatten(3)  # (K, T, D, G C)
+        pooled = self._pool(leaky(far)[None])[0].flatten(1).expand(k, t, -1, -1).clone()  # (K, T, D, R' C)
+        at_groups = (first[:, None] * GRID_COLS + torch.arange(groups * GRID_COLS))[None, :, None]
+        pooled.scatter_(3, at_groups.expand(k, -1, pooled.shape[2], -1), changed)
+        return pooled.view(k, t, -1, self.out_rows, GRID_COLS)
