@@ -58,6 +58,11 @@ def _decode(decoder, z, position, velocity):
             "mode_logp": mode_logp, "lat_logp": lat, "lon_logp": lon}
 
 
+def _fuse(fusion, grid):
+    fine = leaky(fusion.conv(grid))
+    return leaky(fusion.up(leaky(fusion.down(fine)))) + fine
+
+
 def _with_channel(net, graph, channel, xi):
     if channel is None:
         return graph
@@ -113,7 +118,7 @@ def reference_forward(net: ConditionalNet, inp: ModelInput) -> dict[str, torch.T
         grid_id = (torch.arange(k)[:, None] * inp.agent_mask.shape[0] + ts[None]).reshape(-1)
         grid = scatter_to_grid(z, grid_id, tar_pos, torch.ones(len(z), dtype=torch.bool), k * inp.agent_mask.shape[0],
                                net.spec.cell_m)
-        z = torch.cat([z, gather_from_grid(net.fusion(grid), grid_id, tar_pos, net.spec.cell_m)], 1)
+        z = torch.cat([z, gather_from_grid(_fuse(net.fusion, grid), grid_id, tar_pos, net.spec.cell_m)], 1)
     out = _decode(net.decoder, z, tar_pos, inp.velocity[ts, ta].repeat(k, 1))
     out = {name: v.view(k, n_targets, *v.shape[1:]) for name, v in out.items()}
     if k != inp.num_plans:

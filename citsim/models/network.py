@@ -41,7 +41,6 @@ from citsim.models.batch import FUTURE_TIMES, ModelInput
 from citsim.models.decoder import ManeuverDecoder
 from citsim.models.encoders import TrackEncoder, leaky
 from citsim.models.fusion import FusionFCN
-from citsim.models.grid import gather_from_grid, scatter_to_grid
 from citsim.models.social import SocialPooling
 
 INTERACTIONS = ("none", "self", "cross")
@@ -215,9 +214,7 @@ class ConditionalNet(nn.Module):
         tar_pos = now[ts, ta].repeat(k, 1)
         if self.fusion is not None:
             grid_id = (torch.arange(k)[:, None] * inp.agent_mask.shape[0] + ts[None]).reshape(-1)
-            grid = scatter_to_grid(z, grid_id, tar_pos, torch.ones(z.shape[0], dtype=torch.bool),
-                                   k * inp.agent_mask.shape[0], s.cell_m)
-            z = torch.cat([z, gather_from_grid(self.fusion(grid), grid_id, tar_pos, s.cell_m)], 1)
+            z = torch.cat([z, self.fusion(z, grid_id, tar_pos, k * inp.agent_mask.shape[0], s.cell_m)], 1)
         out = self.decoder(z, tar_pos, inp.velocity[ts, ta].repeat(k, 1))
         out = {name: v.view(k, n_targets, *v.shape[1:]) for name, v in out.items()}
         if k != inp.num_plans:  # marginal model: the same answer for every plan

@@ -79,16 +79,17 @@ class SocialPooling(nn.Module):
         first = torch.clamp((row - reach).clamp(min=0) // rows_per, max=self.out_rows - groups)  # (T,) group
         local = first[:, None] * rows_per + torch.arange(groups * rows_per)  # (T, G * rows) grid rows
         band = far.index_select(1, local.clamp(max=GRID_ROWS - 1).flatten()).view(-1, t, *local.shape[1:], GRID_COLS)
-        band = F.pad(band.transpose(0, 1), (reach, reach, reach, reach))  # (T, D, G rows + 2 reach, C + 2 reach)
+        band = band.transpose(0, 1).masked_fill((local >= GRID_ROWS)[:, None, :, None], -torch.inf)  # past the end
+        band = F.pad(band, (reach, reach, reach, reach))  # (T, D, G rows + 2 reach, C + 2 reach)
         width = band.shape[-1]
         around = torch.arange(2 * reach + 1)
         at_rows = (row - first * rows_per)[:, None] + around  # the window's rows in ``band`` (margin included)
         at = (at_rows[:, :, None] * width + (col[:, None] + around)[:, None, :]).flatten(1)  # (T, window cells)
+        past = (row[:, None] - reach + around >= GRID_ROWS)[:, :, None].expand(-1, -1, around.shape[0]).flatten(1)
+        at = at.masked_fill(past, 0)  # window cells past the last row go to the margin, which is cut off
         maps = band.flatten(2).expand(k, -1, -1, -1).clone()
         maps.scatter_(3, at[None, :, None].expand(k, -1, maps.shape[2], -1), near.view(k, t, near.shape[1], -1))
         maps = leaky(maps.view(k, *band.shape)[..., reach:-reach, reach:-reach])
-        beyond = torch.zeros(local.shape).masked_fill(local >= GRID_ROWS, -torch.inf)  # rows past the last
-        maps = maps + beyond[:, None, :, None]
         changed = maps.view(k, t, -1, groups, rows_per, GRID_COLS).amax(4).flatten(3)  # (K, T, D, G C)
         pooled = self._pool(leaky(far)[None])[0].flatten(1).expand(k, t, -1, -1).clone()  # (K, T, D, R' C)
         at_groups = (first[:, None] * GRID_COLS + torch.arange(groups * GRID_COLS))[None, :, None]
