@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from citsim.models.batch import densify_plans, make_input
+from citsim.models.grid import place
 from citsim.models.network import ConditionalNet
 from citsim.models.social import SocialPooling
 from citsim.models.specs import MODEL_SPECS
@@ -85,7 +86,8 @@ def test_single_vector_pooling_equals_the_grid_convolutions_on_and_off_the_grid(
     with torch.inference_mode():
         grids = pool(features.flatten(0, 1), torch.arange(k * n), rel.repeat(k, 1), torch.ones(k * n, dtype=torch.bool),
                      k * n)
-        torch.testing.assert_close(pool.forward_single(features, rel), grids.view(k, n, *grids.shape[1:]), **TOL)
+        empty, changed, at = pool.forward_single(features, rel)
+        torch.testing.assert_close(place(empty, changed, at, 3), grids.view(k, n, -1, grids[0, 0].numel()), **TOL)
 
 
 @pytest.mark.parametrize("name", sorted(MODEL_SPECS))

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from citsim.models.encoders import leaky
+from citsim.models.grid import place
 
 
 class DomainTransform(nn.Module):
@@ -35,9 +36,12 @@ class DomainTransform(nn.Module):
         self.fc = nn.Linear(attn_dim, out_dim)
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:
-        """(P, T, L, heads * d) -> (P, T, heads, L, d)."""
-        p, t, n, d = x.shape
-        return x.view(p, t, n, self.heads, d // self.heads).transpose(2, 3)
+        """(..., L, heads * d) -> (..., heads, L, d)."""
+        return x.unflatten(-1, (self.heads, x.shape[-1] // self.heads)).transpose(-2, -3)
+
+    def _merge(self, attended: torch.Tensor) -> torch.Tensor:
+        """(..., heads, L, d) -> the output layer on (..., L, heads * d)."""
+        return leaky(self.fc(attended.transpose(-2, -3).flatten(-2)))
 
     def forward(self, query: torch.Tensor, key_value: torch.Tensor) -> torch.Tensor:
         q, k, v = self._split(self.q(query)), self._split(self.k(key_value)), self._split(self.v(key_value))
@@ -49,5 +53,37 @@ class DomainTransform(nn.Module):
         attended = torch.matmul(torch.softmax(torch.matmul(q, k.transpose(-1, -2)), -1), v)
         if folded:
             attended = attended.view(targets, heads, plans, length, width).permute(2, 0, 1, 3, 4)
-        out = attended.transpose(2, 3).reshape(*attended.shape[:2], length, heads * width)
-        return leaky(self.fc(out))
+        return self._merge(attended)
+
+    def shared_queries(self, shared: torch.Tensor, changed: torch.Tensor, at: torch.Tensor,
+                       key_value: torch.Tensor) -> torch.Tensor:
+        """``forward`` for queries (K, T, L, in_dim) that are ``shared`` (T, L, in_dim) but for ``changed`` (K, T,
+        n, in_dim) at the cells ``at`` (T, n), keys/values (1, T, Lk, in_dim): a query the plans share is
+        attended once, not once per plan. Returns (K, T, L, out_dim)."""
+        k, t, n = changed.shape[:3]
+        length = shared.shape[1]
+        out = self(torch.cat([shared, changed.transpose(0, 1).flatten(1, 2)], 1)[None], key_value)[0]
+        return place(out[:, :length], out[:, length:].view(t, k, n, -1).transpose(0, 1), at, 2)
+
+    def shared_keys(self, query: torch.Tensor, shared: torch.Tensor, changed: torch.Tensor,
+                    at: torch.Tensor) -> torch.Tensor:
+        """``forward`` for queries (1, T, Lq, in_dim) and keys/values (K, T, L, in_dim) that are ``shared`` (T, L,
+        in_dim) but for ``changed`` (K, T, n, in_dim) at the cells ``at`` (T, n): the softmax is summed in two
+        parts, the shared keys' once per target, each plan's own n keys per plan, rescaled to a common maximum
+        (the same weights as one softmax, to rounding). Returns (K, T, Lq, out_dim)."""
+        q = self._split(self.q(query[0]))  # (T, heads, Lq, d)
+        q = q * q.shape[-1] ** -0.5
+        k_shared, v_shared = self._split(self.k(shared)), self._split(self.v(shared))  # (T, heads, L, d)
+        k_changed, v_changed = self._split(self.k(changed)), self._split(self.v(changed))  # (K, T, heads, n, d)
+        scores = torch.matmul(q, k_shared.transpose(-1, -2))  # (T, heads, Lq, L)
+        scores = scores.scatter(-1, at[:, None, None].expand(-1, *scores.shape[1:3], -1), -torch.inf)  # replaced
+        top = scores.amax(-1, keepdim=True).clamp(min=torch.finfo(scores.dtype).min)  # finite if all replaced
+        weights = torch.exp(scores - top)
+        num, den = torch.matmul(weights, v_shared), weights.sum(-1, keepdim=True)
+        own = torch.matmul(q, k_changed.transpose(-1, -2))  # (K, T, heads, Lq, n)
+        common = torch.maximum(own.amax(-1, keepdim=True), top)
+        own_weights = torch.exp(own - common)
+        rescale = torch.exp(top - common)
+        attended = (num * rescale + torch.matmul(own_weights, v_changed)) / (den * rescale
+                                                                               + own_weights.sum(-1, keepdim=True))
+        return self._merge(attended)

@@ -57,3 +57,11 @@ def gather_from_grid(grid: torch.Tensor, grid_id: torch.Tensor, rel_xy: torch.Te
     cell, inside = cell_index(rel_xy, cell_m)
     flat = grid.permute(0, 2, 3, 1).reshape(-1, grid.shape[1])
     return flat[grid_id * GRID_CELLS + cell] * inside[:, None]
+
+
+def place(shared: torch.Tensor, changed: torch.Tensor, at: torch.Tensor, dim: int) -> torch.Tensor:
+    """(K, T, ...) maps that are ``shared`` (broadcast over plans and targets) except ``changed`` (K, T, ...,
+    n along ``dim``, 2 or 3) at the flat cells ``at`` (T, n) along ``dim``."""
+    index = at[None, :, :, None] if dim == 2 else at[None, :, None, :]
+    full = shared.expand(*changed.shape[:2], *shared.shape[-2:]).clone()
+    return full.scatter_(dim, index.expand_as(changed), changed)

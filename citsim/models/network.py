@@ -41,6 +41,7 @@ from citsim.models.batch import FUTURE_TIMES, ModelInput
 from citsim.models.decoder import ManeuverDecoder
 from citsim.models.encoders import TrackEncoder, leaky
 from citsim.models.fusion import FusionFCN
+from citsim.models.grid import place
 from citsim.models.social import SocialPooling
 
 INTERACTIONS = ("none", "self", "cross")
@@ -162,15 +163,22 @@ class ConditionalNet(nn.Module):
         return self._with_channel(graph, self.current_channel, xi_tar)
 
     def _future_graph(self, inp: ModelInput, now: torch.Tensor, k: int, xi_tar: torch.Tensor):
-        """V^f (K*T, C, H', W'): each plan, relative to the target's constant-velocity path, at the ego's cell."""
+        """V^f (K, T, C, H' W'): each plan, relative to the target's constant-velocity path, at the ego's cell,
+        as the maps every plan shares (T, C, H' W'), each plan's own cells near the ego's (K, T, C, n) and
+        where those are (T, n) (``place`` puts them together)."""
         ts, ta = inp.target_scene, inp.target_agent
         tar_pos, tar_vel = now[ts, ta], inp.velocity[ts, ta]
         times = torch.as_tensor(FUTURE_TIMES, dtype=tar_pos.dtype)
         cv_path = tar_pos[:, None] + tar_vel[:, None] * times[:, None]  # (T, 25, 2)
         rel_plan = inp.plans[ts, :k].transpose(0, 1) - cv_path[None]  # (K, T, 25, 2)
         xi_ego = self.plan_encoder(rel_plan.flatten(0, 1)).view(k, ts.shape[0], -1)
-        graph = self.future_pool.forward_single(xi_ego, now[ts, 0] - tar_pos).flatten(0, 1)
-        return self._with_channel(graph, self.future_channel, xi_tar.repeat(k, 1))
+        empty, changed, at = self.future_pool.forward_single(xi_ego, now[ts, 0] - tar_pos)
+        shared = empty.expand(ts.shape[0], -1, -1)
+        if self.future_channel is not None:
+            plane = self.future_channel(xi_tar)  # (T, H' W')
+            shared = torch.cat([shared, plane[:, None]], 1)
+            changed = torch.cat([changed, plane.gather(1, at)[None, :, None].expand(k, -1, -1, -1)], 2)
+        return shared, changed, at
 
     def _intention(self, parts: list[tuple[torch.Tensor, torch.Tensor | None]]) -> torch.Tensor:
         """The intention layer on the concatenated parts, as a sum of its column blocks times each part: a part
@@ -195,17 +203,21 @@ class ConditionalNet(nn.Module):
         if s.use_current:
             graphs.append(self._current_graph(inp, own, now, xi_tar)[None])
         if s.use_future:
-            vf = self._future_graph(inp, now, k, xi_tar)
-            graphs.append(vf.view(k, n_targets, *vf.shape[1:]))
+            shared, changed, at = self._future_graph(inp, now, k, xi_tar)
+            if s.interaction != "cross" or s.use_iie:  # the whole V^f is needed
+                graphs.append(place(shared, changed, at, 3).view(k, n_targets, -1, *self.graph_shape))
         xi = xi_tar[None]
         parts = [(xi, None)]  # Z's inputs in order, each (P, T, width) with a (K, T, 1) factor or None
         if s.interaction == "none":
             parts += [(g.flatten(2), None) for g in graphs]
+        elif s.interaction == "cross":  # V^f's tokens the plans share are projected and attended once
+            mc, shared, changed = _tokens(graphs[0]), shared.transpose(1, 2), changed.transpose(2, 3)
+            parts += [(self.to_current.shared_keys(mc, shared, changed, at).flatten(2), None),
+                      (self.to_future.shared_queries(shared, changed, at, mc).flatten(2), None)]
         else:
             mc, mf = _tokens(graphs[0]), _tokens(graphs[1])
-            keys_c, keys_f = (mf, mc) if s.interaction == "cross" else (
-                (joint := torch.cat([mc.expand_as(mf), mf], 2)), joint)
-            parts += [(self.to_current(mc, keys_c).flatten(2), None), (self.to_future(mf, keys_f).flatten(2), None)]
+            joint = torch.cat([mc.expand_as(mf), mf], 2)
+            parts += [(self.to_current(mc, joint).flatten(2), None), (self.to_future(mf, joint).flatten(2), None)]
         if s.use_iie:
             sc, sf = (torch.cat([g.flatten(2), xi.expand(g.shape[0], -1, -1)], 2) for g in graphs)
             beta = torch.softmax(self.influence(torch.cat([sc.expand(k, -1, -1), sf], 2)), -1)

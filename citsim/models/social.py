@@ -51,10 +51,13 @@ class SocialPooling(nn.Module):
         maps = F.pad(maps, (0, 0, 0, short), value=-torch.inf) if short else maps
         return maps.view(*maps.shape[:2], self.out_rows, self.pool_rows, GRID_COLS).amax(3)
 
-    def forward_single(self, features: torch.Tensor, rel_xy: torch.Tensor) -> torch.Tensor:
-        """K x T grids, grid (k, t) holding one vector, ``features`` (K, T, in_dim), at ``rel_xy[t]`` (T, 2):
-        ``forward``'s maps (K, T, D, H', W'). Everything that depends only on the position is computed once per
-        position, not once per grid."""
+    def forward_single(self, features: torch.Tensor, rel_xy: torch.Tensor) \
+            -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """K x T grids, grid (k, t) holding one vector, ``features`` (K, T, in_dim), at ``rel_xy[t]`` (T, 2).
+
+        Returns ``forward``'s maps as the empty grid's (D, H' W'), the cells near each position that differ
+        from it (K, T, D, n) and where those are (T, n) flat cell indices (``place`` puts them together).
+        Everything that depends only on the position is computed once per position, not once per grid."""
         k, t = features.shape[:2]
         cell, inside = cell_index(rel_xy, self.cell_m)
         vector = leaky(self.embed(features)) * inside[:, None]  # a vector off the grid is a zero one
@@ -91,7 +94,6 @@ class SocialPooling(nn.Module):
         maps.scatter_(3, at[None, :, None].expand(k, -1, maps.shape[2], -1), near.view(k, t, near.shape[1], -1))
         maps = leaky(maps.view(k, *band.shape)[..., reach:-reach, reach:-reach])
         changed = maps.view(k, t, -1, groups, rows_per, GRID_COLS).amax(4).flatten(3)  # (K, T, D, G C)
-        pooled = self._pool(leaky(far)[None])[0].flatten(1).expand(k, t, -1, -1).clone()  # (K, T, D, R' C)
-        at_groups = (first[:, None] * GRID_COLS + torch.arange(groups * GRID_COLS))[None, :, None]
-        pooled.scatter_(3, at_groups.expand(k, -1, pooled.shape[2], -1), changed)
-        return pooled.view(k, t, -1, self.out_rows, GRID_COLS)
+        at_groups = first[:, None] * GRID_COLS + torch.arange(groups * GRID_COLS)
+        return self._pool(leaky(far)[None])[0].flatten(1), changed, at_groups
+
