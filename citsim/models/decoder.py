@@ -19,9 +19,9 @@ computed once per target (plus one vector per maneuver code), and each LSTM
 step emits ``frames_per_step`` frames (default 5: one step per second,
 5 Hz outputs; 1 = one step per frame as in CS-LSTM/PiP). With 9 plans x 20
 targets x 6 modes = 1080 sequences, 25 steps of a 128-unit LSTM alone cost
-about 90 ms on this CPU, 5 steps fit the planner's budget. The gate columns
-are reordered (i, f, o, g) for the steps, so one sigmoid and one tanh call
-cover contiguous blocks.
+about 90 ms on this CPU, 5 steps fit the planner's budget. The gates are
+reordered (i, f, o, g) and laid out gate-major for the steps, so one sigmoid
+call covers the three sigmoid gates and every gate is one contiguous block.
 """
 
 from __future__ import annotations
@@ -60,31 +60,27 @@ class ManeuverDecoder(nn.Module):
         self.out = nn.Linear(hidden, frames_per_step * GAUSS_PARAMS)
         self.register_buffer("codes", mode_codes(), persistent=False)
         times = torch.arange(1, FUTURE_FRAMES + 1, dtype=torch.float32) * FRAME_DT
+        self.register_buffer("step_order", torch.tensor([0, 1, 3, 2]), persistent=False)
         self.register_buffer("sigma_floor", (MIN_SIGMA + sigma_floor_growth * times)[:, None], persistent=False)
 
-    def _ifog(self, x: torch.Tensor, dim: int) -> torch.Tensor:
-        """``x`` with its gate blocks along ``dim`` (stored order i, f, g, o) in the steps' order i, f, o, g."""
-        i_f, g, o = x.split([2 * self.hidden, self.hidden, self.hidden], dim)
-        return torch.cat([i_f, o, g], dim)
-
     def _run_lstm(self, gates_in: torch.Tensor, w_hidden: torch.Tensor) -> torch.Tensor:
-        """(B, 4H) constant input gates and (H, 4H) hidden weights, columns i, f, o, g -> states (steps, B, H).
+        """(4, B, H) constant input gates and (4, H, H) hidden weights, gates i, f, o, g -> states (steps, B, H).
 
-        The states are written into one preallocated tensor and each step's gates into one reused buffer
-        (``addmm(out=)``, activations in place), so a step allocates only its cell state.
+        Gate-major, so that every gate is one contiguous block (elementwise kernels on column slices of a
+        (B, 4H) matrix ran 3x slower here); the states are written into one preallocated tensor and each step's
+        gates into one reused buffer (``baddbmm(out=)``, activations in place).
         """
-        h, sigmoids = self.hidden, 3 * self.hidden
-        states = gates_in.new_empty(self.steps, gates_in.shape[0], h)
-        act = torch.sigmoid(gates_in[:, :sigmoids])  # step 0: h_0 = c_0 = 0, so the gates are the input's
-        c = act[:, :h] * torch.tanh(gates_in[:, sigmoids:])
-        torch.mul(act[:, 2 * h:], torch.tanh(c), out=states[0])
+        states = gates_in.new_empty(self.steps, *gates_in.shape[1:])
+        act = torch.sigmoid(gates_in[:3])  # step 0: h_0 = c_0 = 0, so the gates are the input's
+        c = act[0] * torch.tanh(gates_in[3])
+        torch.mul(act[2], torch.tanh(c), out=states[0])
         gates = torch.empty_like(gates_in)
         for step in range(1, self.steps):
-            torch.addmm(gates_in, states[step - 1], w_hidden, out=gates)
-            gates[:, :sigmoids].sigmoid_()
-            gates[:, sigmoids:].tanh_()
-            c = torch.addcmul(gates[:, :h] * gates[:, sigmoids:], gates[:, h:2 * h], c)
-            torch.mul(gates[:, 2 * h:sigmoids], torch.tanh(c), out=states[step])
+            torch.baddbmm(gates_in, states[step - 1].expand(4, -1, -1), w_hidden, out=gates)
+            gates[:3].sigmoid_()
+            gates[3].tanh_()
+            c = torch.addcmul(gates[0] * gates[3], gates[1], c)
+            torch.mul(gates[2], torch.tanh(c), out=states[step])
         return states
 
     def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -93,9 +89,12 @@ class ManeuverDecoder(nn.Module):
         lat = torch.log_softmax(self.lateral(z), -1)
         lon = torch.log_softmax(self.longitudinal(z), -1)
         mode_logp = (lat[:, :, None] + lon[:, None, :]).reshape(b, NUM_MODES)
-        gates = (F.linear(z, self._ifog(self.gates_in.weight, 0), self._ifog(self.gates_in.bias, 0))[:, None]
-                 + F.linear(self.codes, self._ifog(self.gates_code.weight, 0))[None])  # (B, 6, 4H)
-        h = self._run_lstm(gates.reshape(b * NUM_MODES, -1), self._ifog(self.gates_hidden, 1))  # (steps, B*6, H)
+        order = self.step_order  # stored gates i, f, g, o -> i, f, o, g
+        gates = (F.linear(z, self.gates_in.weight, self.gates_in.bias).view(b, 1, 4, -1)
+                 + F.linear(self.codes, self.gates_code.weight).view(1, NUM_MODES, 4, -1))  # (B, 6, 4, H)
+        gates = gates.permute(2, 0, 1, 3)[order].flatten(1, 2)  # (4, B*6, H)
+        w_hidden = self.gates_hidden.view(self.hidden, 4, -1).permute(1, 0, 2)[order]  # (4, H, H)
+        h = self._run_lstm(gates, w_hidden)  # (steps, B*6, H)
         o = self.out(h).view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
         o = o.permute(4, 1, 2, 0, 3).reshape(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)  # contiguous per parameter
         step = o[:2] + (velocity * FRAME_DT).T[:, :, None, None]
