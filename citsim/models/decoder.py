@@ -90,11 +90,14 @@ class ManeuverDecoder(nn.Module):
         lon = torch.log_softmax(self.longitudinal(z), -1)
         mode_logp = (lat[:, :, None] + lon[:, None, :]).reshape(b, NUM_MODES)
         order = self.step_order  # stored gates i, f, g, o -> i, f, o, g
-        gates = (F.linear(z, self.gates_in.weight, self.gates_in.bias).view(b, 1, 4, -1)
-                 + F.linear(self.codes, self.gates_code.weight).view(1, NUM_MODES, 4, -1))  # (B, 6, 4, H)
-        gates = gates.permute(2, 0, 1, 3)[order].flatten(1, 2)  # (4, B*6, H)
-        w_hidden = self.gates_hidden.view(self.hidden, 4, -1).permute(1, 0, 2)[order]  # (4, H, H)
-        h = self._run_lstm(gates, w_hidden)  # (steps, B*6, H)
+
+        def gate_major(x: torch.Tensor) -> torch.Tensor:  # (N, 4H) -> (4, N, H)
+            return x.view(x.shape[0], 4, -1).transpose(0, 1)[order]
+
+        gates = (gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))[:, :, None]
+                 + gate_major(F.linear(self.codes, self.gates_code.weight))[:, None])  # (4, B, 6, H)
+        w_hidden = self.gates_hidden.view(self.hidden, 4, -1).transpose(0, 1)[order]  # (4, H, H)
+        h = self._run_lstm(gates.flatten(1, 2), w_hidden)  # (steps, B*6, H)
         o = self.out(h).view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
         o = o.permute(4, 1, 2, 0, 3).reshape(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)  # contiguous per parameter
         step = o[:2] + (velocity * FRAME_DT).T[:, :, None, None]
