@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 import torch
 
+from citsim.models.attention import DomainTransform
 from citsim.models.batch import densify_plans, make_input
-from citsim.models.grid import place
+from citsim.models.encoders import leaky
+from citsim.models.fusion import FusionFCN
+from citsim.models.grid import GRID_CELLS, cell_index, place, scatter_to_grid
 from citsim.models.network import ConditionalNet
 from citsim.models.social import SocialPooling
 from citsim.models.specs import MODEL_SPECS
@@ -88,6 +91,35 @@ def test_single_vector_pooling_equals_the_grid_convolutions_on_and_off_the_grid(
                      k * n)
         empty, changed, at = pool.forward_single(features, rel)
         torch.testing.assert_close(place(empty, changed, at, 3), grids.view(k, n, -1, grids[0, 0].numel()), **TOL)
+
+
+@pytest.mark.parametrize("changed_cells", [3, 9])
+def test_attention_over_shared_tokens_equals_attention_over_every_plans_tokens(changed_cells):
+    """Tokens the plans share but for a few cells per target (all of them: every shared key replaced)."""
+    attend = randomised(lambda: DomainTransform(5, 8, 2, 4), 3)
+    k, t, length = 4, 6, 9
+    shared, changed, other = torch.randn(t, length, 5), torch.randn(k, t, changed_cells, 5), torch.randn(1, t, 7, 5)
+    at = torch.stack([torch.randperm(length)[:changed_cells] for _ in range(t)])
+    tokens = place(shared, changed, at, 2)  # (K, T, L, 5)
+    with torch.inference_mode():
+        torch.testing.assert_close(attend.shared_queries(shared, changed, at, other), attend(tokens, other), **TOL)
+        torch.testing.assert_close(attend.shared_keys(other, shared, changed, at), attend(other, tokens), **TOL)
+
+
+def test_fusion_of_placed_vectors_equals_the_dense_convolutions():
+    """Vectors sharing cells, at the grid's edges and off it, in several grids."""
+    fusion = randomised(lambda: FusionFCN(6), 4)
+    n, grids, cell_m = 60, 5, (4.0, 5.0)
+    features, grid_id = torch.randn(n, 6), torch.randint(0, grids, (n,))
+    rel = torch.stack([torch.rand(n) * 120 - 60, torch.rand(n) * 30 - 15], 1)
+    rel[:3] = rel[3]  # three more vectors in one cell
+    dense = scatter_to_grid(features, grid_id, rel, torch.ones(n, dtype=torch.bool), grids, cell_m)
+    with torch.inference_mode():
+        fine = leaky(fusion.conv(dense))
+        fused = leaky(fusion.up(leaky(fusion.down(fine)))) + fine
+        cell, inside = cell_index(rel, cell_m)
+        want = fused.permute(0, 2, 3, 1).reshape(-1, 6)[grid_id * GRID_CELLS + cell] * inside[:, None]
+        torch.testing.assert_close(fusion(features, grid_id, rel, grids, cell_m), want, **TOL)
 
 
 @pytest.mark.parametrize("name", sorted(MODEL_SPECS))

@@ -7,7 +7,10 @@ Tokens are the cells of an intention graph (HW tokens of D + 1 channels).
 Tokens come as (P, T, L, C): P plans (or 1 for tokens every plan shares,
 such as the current domain's) by T targets. Shared tokens are projected
 once, not once per plan, and keys every plan shares are attended to by all
-plans' queries in one product per target.
+plans' queries in one product per target. The future domain's tokens are
+the same for every plan but for the cells near the ego's (``SocialPooling.
+forward_single``): ``shared_queries`` and ``shared_keys`` attend those the
+plans share once per target.
 """
 
 from __future__ import annotations

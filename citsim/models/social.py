@@ -19,9 +19,11 @@ class SocialPooling(nn.Module):
     longitudinal cells: 25 x 5 -> 9 x 5 with the default 3.
 
     ``forward_single`` gives the same maps for grids that hold one vector each
-    (the future domain: the plan encoding at the ego's cell) without
+    (the future domain: each plan's encoding at the ego's cell) without
     convolving the empty cells: away from its vector a grid's maps are those of
-    an empty grid, computed once.
+    an empty grid, computed once, and it returns them so (the empty grid's maps
+    plus the few cells near the vector), which lets the attention treat the
+    cells every plan shares once.
     """
 
     def __init__(self, in_dim: int = 64, embed_dim: int = 32, out_dim: int = 16, pool_rows: int = 3,
