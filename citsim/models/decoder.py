@@ -66,22 +66,19 @@ class ManeuverDecoder(nn.Module):
     def _run_lstm(self, gates_in: torch.Tensor, w_hidden: torch.Tensor) -> torch.Tensor:
         """(4, B, H) constant input gates and (4, H, H) hidden weights, gates i, f, o, g -> states (steps, B, H).
 
-        Gate-major, so that every gate is one contiguous block (elementwise kernels on column slices of a
-        (B, 4H) matrix ran 3x slower here); the states are written into one preallocated tensor and each step's
-        gates into one reused buffer (``baddbmm(out=)``, activations in place).
+        Gate-major, so that every gate is one contiguous block: elementwise kernels on the column slices of a
+        (B, 4H) matrix ran 3x slower here. (Writing into preallocated buffers in place saved another 6 % of
+        the loop, but autograd cannot train through that.)
         """
-        states = gates_in.new_empty(self.steps, *gates_in.shape[1:])
-        act = torch.sigmoid(gates_in[:3])  # step 0: h_0 = c_0 = 0, so the gates are the input's
-        c = act[0] * torch.tanh(gates_in[3])
-        torch.mul(act[2], torch.tanh(c), out=states[0])
-        gates = torch.empty_like(gates_in)
-        for step in range(1, self.steps):
-            torch.baddbmm(gates_in, states[step - 1].expand(4, -1, -1), w_hidden, out=gates)
-            gates[:3].sigmoid_()
-            gates[3].tanh_()
-            c = torch.addcmul(gates[0] * gates[3], gates[1], c)
-            torch.mul(gates[2], torch.tanh(c), out=states[step])
-        return states
+        h = c = None
+        states = []
+        for _ in range(self.steps):
+            gates = gates_in if h is None else torch.baddbmm(gates_in, h.expand(4, -1, -1), w_hidden)  # h_0 = 0
+            act, g = torch.sigmoid(gates[:3]), torch.tanh(gates[3])
+            c = act[0] * g if c is None else torch.addcmul(act[0] * g, act[1], c)
+            h = act[2] * torch.tanh(c)
+            states.append(h)
+        return torch.stack(states)
 
     def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
         """z (B, in_dim); position, velocity (B, 2) now -> mean (B, 6, 25, 2), sigma, rho, mode_logp (B, 6)."""
