@@ -15,6 +15,7 @@ behind it, column 0 the far left. Vehicles outside the grid are not placed.
 from __future__ import annotations
 
 import torch
+from torch import nn
 
 GRID_ROWS = 25  # along the road (x)
 GRID_COLS = 5  # across the road (y)
@@ -65,3 +66,21 @@ def place(shared: torch.Tensor, changed: torch.Tensor, at: torch.Tensor, dim: in
     index = at[None, :, :, None] if dim == 2 else at[None, :, None, :]
     full = shared.expand(*changed.shape[:2], *shared.shape[-2:]).clone()
     return full.scatter_(dim, index.expand_as(changed), changed)
+
+
+def conv_placed(conv: nn.Conv2d, features: torch.Tensor, grid_id: torch.Tensor, cell: torch.Tensor,
+                n_grids: int) -> torch.Tensor:
+    """``conv`` (a "same" convolution, stride 1) of the grids (n_grids, D, R, C) holding ``features`` (P, D) at
+    flat cells ``cell`` (P,) of grids ``grid_id`` (P,), vectors sharing a cell adding up: each vector times the
+    kernel's taps, added into the cells they reach, instead of a convolution over the empty cells."""
+    w = conv.weight  # (out, in, 2 r + 1, 2 r + 1)
+    r, size, out = conv.padding[0], w.shape[-1], w.shape[0]
+    # a vector at cell c adds kernel tap (r - d) times itself to the output at c + d: the flipped kernel
+    taps = features @ w.flip(2, 3).permute(1, 2, 3, 0).reshape(w.shape[1], -1)  # (P, size * size * out)
+    rows, cols = GRID_ROWS + 2 * r, GRID_COLS + 2 * r  # the grid with an r-cell margin the taps may reach
+    offsets = torch.arange(size)
+    at = (cell // GRID_COLS)[:, None, None] + offsets[:, None]  # (P, size, 1) padded rows of the taps
+    at = (grid_id[:, None, None] * rows + at) * cols + (cell % GRID_COLS)[:, None, None] + offsets
+    acc = features.new_zeros(n_grids * rows * cols, out).index_add_(0, at.flatten(), taps.view(-1, out))
+    grids = acc.view(n_grids, rows, cols, out)[:, r:rows - r, r:cols - r].permute(0, 3, 1, 2)
+    return grids + conv.bias[:, None, None]

@@ -7,7 +7,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from citsim.models.encoders import leaky
-from citsim.models.grid import CELL_M, GRID_COLS, GRID_ROWS, cell_index, scatter_to_grid
+from citsim.models.grid import CELL_M, GRID_COLS, GRID_ROWS, cell_index, conv_placed
 
 
 class SocialPooling(nn.Module):
@@ -15,7 +15,8 @@ class SocialPooling(nn.Module):
 
     A linear embedding is applied to each vector before placement (a 1 x 1
     convolution, which commutes with placement and is cheaper on a sparse
-    grid), then two 3 x 3 convolutions and max pooling over ``pool_rows``
+    grid), then two 3 x 3 convolutions (the first as each vector times the
+    kernel's taps, ``grid.conv_placed``) and max pooling over ``pool_rows``
     longitudinal cells: 25 x 5 -> 9 x 5 with the default 3.
 
     ``forward_single`` gives the same maps for grids that hold one vector each
@@ -43,8 +44,10 @@ class SocialPooling(nn.Module):
 
     def forward(self, features: torch.Tensor, grid_id: torch.Tensor, rel_xy: torch.Tensor,
                 valid: torch.Tensor, n_grids: int) -> torch.Tensor:
-        grid = scatter_to_grid(leaky(self.embed(features)), grid_id, rel_xy, valid, n_grids, self.cell_m)
-        return self._pool(leaky(self.conv2(leaky(self.conv1(grid)))))
+        cell, inside = cell_index(rel_xy, self.cell_m)
+        vectors = leaky(self.embed(features)) * (valid & inside)[:, None]  # not placed: a zero vector
+        fine = leaky(conv_placed(self.conv1, vectors, grid_id, cell, n_grids))
+        return self._pool(leaky(self.conv2(fine)))
 
     def _pool(self, maps: torch.Tensor) -> torch.Tensor:
         """Max over each ``pool_rows`` longitudinal cells, the last group possibly shorter (max pooling with
