@@ -19,9 +19,9 @@ computed once per target (plus one vector per maneuver code), and each LSTM
 step emits ``frames_per_step`` frames (default 5: one step per second,
 5 Hz outputs; 1 = one step per frame as in CS-LSTM/PiP). With 9 plans x 20
 targets x 6 modes = 1080 sequences, 25 steps of a 128-unit LSTM alone cost
-about 90 ms on this CPU, 5 steps fit the planner's budget. The gate columns
-are reordered (i, f, o, g) for the steps, so one sigmoid and one tanh call
-cover contiguous blocks.
+about 90 ms on this CPU, 5 steps fit the planner's budget. The gates are
+reordered (i, f, o, g) and laid out gate-major for the steps, so one sigmoid
+call covers the three sigmoid gates and every gate is one contiguous block.
 """
 
 from __future__ import annotations
@@ -59,21 +59,25 @@ class ManeuverDecoder(nn.Module):
         self.gates_hidden = nn.Parameter(torch.empty(hidden, 4 * hidden).uniform_(-hidden ** -0.5, hidden ** -0.5))
         self.out = nn.Linear(hidden, frames_per_step * GAUSS_PARAMS)
         self.register_buffer("codes", mode_codes(), persistent=False)
-        gates = torch.arange(4 * hidden).view(4, hidden)  # stored order i, f, g, o
-        self.register_buffer("step_order", gates[[0, 1, 3, 2]].reshape(-1), persistent=False)
         times = torch.arange(1, FUTURE_FRAMES + 1, dtype=torch.float32) * FRAME_DT
+        self.register_buffer("step_order", torch.tensor([0, 1, 3, 2]), persistent=False)
         self.register_buffer("sigma_floor", (MIN_SIGMA + sigma_floor_growth * times)[:, None], persistent=False)
 
     def _run_lstm(self, gates_in: torch.Tensor, w_hidden: torch.Tensor) -> torch.Tensor:
-        """(B, 4H) constant input gates and (H, 4H) hidden weights, columns i, f, o, g -> states (steps, B, H)."""
-        sigmoids = 3 * self.hidden
-        states, c = [], None
-        for step in range(self.steps):
-            gates = gates_in if step == 0 else torch.addmm(gates_in, states[-1], w_hidden)  # h_0 = 0
-            i, f, o = torch.sigmoid(gates[:, :sigmoids]).chunk(3, 1)
-            new = i * torch.tanh(gates[:, sigmoids:])
-            c = new if c is None else torch.addcmul(new, f, c)
-            states.append(o * torch.tanh(c))
+        """(4, B, H) constant input gates and (4, H, H) hidden weights, gates i, f, o, g -> states (steps, B, H).
+
+        Gate-major, so that every gate is one contiguous block: elementwise kernels on the column slices of a
+        (B, 4H) matrix ran 3x slower here. (Writing into preallocated buffers in place saved another 6 % of
+        the loop, but autograd cannot train through that.)
+        """
+        h = c = None
+        states = []
+        for _ in range(self.steps):
+            gates = gates_in if h is None else torch.baddbmm(gates_in, h.expand(4, -1, -1), w_hidden)  # h_0 = 0
+            act, g = torch.sigmoid(gates[:3]), torch.tanh(gates[3])
+            c = act[0] * g if c is None else torch.addcmul(act[0] * g, act[1], c)
+            h = act[2] * torch.tanh(c)
+            states.append(h)
         return torch.stack(states)
 
     def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -82,10 +86,15 @@ class ManeuverDecoder(nn.Module):
         lat = torch.log_softmax(self.lateral(z), -1)
         lon = torch.log_softmax(self.longitudinal(z), -1)
         mode_logp = (lat[:, :, None] + lon[:, None, :]).reshape(b, NUM_MODES)
-        order = self.step_order
-        gates = (F.linear(z, self.gates_in.weight[order], self.gates_in.bias[order])[:, None]
-                 + F.linear(self.codes, self.gates_code.weight[order])[None])  # (B, 6, 4H)
-        h = self._run_lstm(gates.reshape(b * NUM_MODES, -1), self.gates_hidden[:, order])  # (steps, B*6, H)
+        order = self.step_order  # stored gates i, f, g, o -> i, f, o, g
+
+        def gate_major(x: torch.Tensor) -> torch.Tensor:  # (N, 4H) -> (4, N, H)
+            return x.view(x.shape[0], 4, -1).transpose(0, 1)[order]
+
+        gates = (gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))[:, :, None]
+                 + gate_major(F.linear(self.codes, self.gates_code.weight))[:, None])  # (4, B, 6, H)
+        w_hidden = self.gates_hidden.view(self.hidden, 4, -1).transpose(0, 1)[order]  # (4, H, H)
+        h = self._run_lstm(gates.flatten(1, 2), w_hidden)  # (steps, B*6, H)
         o = self.out(h).view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
         o = o.permute(4, 1, 2, 0, 3).reshape(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)  # contiguous per parameter
         step = o[:2] + (velocity * FRAME_DT).T[:, :, None, None]
