@@ -43,6 +43,14 @@ def _interval(paired: dict | None) -> str:
     return f"{paired['mean']:+.3f} [{paired['ci95'][0]:+.3f}, {paired['ci95'][1]:+.3f}]"
 
 
+def number(text: str) -> int | float:
+    """A setting's value: an integer where it is written as one (``num_candidates``), else a float."""
+    try:
+        return int(text)
+    except ValueError:
+        return float(text)
+
+
 def summarise(episodes: list[dict], setting: str, values: list[float], planners: list[str]) -> tuple[float, list[dict]]:
     """Print the sweep's table; returns the chosen value (the first one unless another wins) and the summary."""
     groups = planners + ["all"]
@@ -96,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--setting", default="cost.weights.risk",
                         help="the planner setting to sweep, as its dotted path (cost.weights.route, change_risk_bound)")
-    parser.add_argument("--values", type=float, nargs="+", default=[60.0, 20.0, 8.0],
+    parser.add_argument("--values", type=number, nargs="+", default=[60.0, 20.0, 8.0],
                         help="values to compare; the first is the current one the others must beat")
     parser.add_argument("--config", type=Path, help="planner config TOML for the other settings (default: built-in)")
     parser.add_argument("--scenarios", nargs="+", default=list(INTERACTIVE))
