@@ -68,6 +68,22 @@ def separated(position: np.ndarray, heading: np.ndarray, half_size: np.ndarray, 
     return gap.max(axis=1) > SEPARATION_MARGIN_M
 
 
+def neighbour_table(lane, positions: np.ndarray) -> np.ndarray:
+    """(2, N) for each of N entities at ``positions`` (N, 2): the index of the nearest other entity on ``lane``
+    ahead of it (on a tie the last; -1 if none) and behind it (on a tie the first): highway-env's
+    ``Road.neighbour_vehicles`` for all of them at once, in its loop order."""
+    s, lateral = lane_coordinates(lane, positions)
+    on_lane = ((np.abs(lateral) <= lane.width / 2 + ON_LANE_MARGIN_M)
+               & (s >= -lane.VEHICLE_LENGTH) & (s < lane.length + lane.VEHICLE_LENGTH))
+    n = len(s)
+    other = on_lane[None, :] & ~np.eye(n, dtype=bool)  # row: the entity asking, column: a candidate
+    ahead = other & (s[None, :] >= s[:, None])
+    behind = other & (s[None, :] < s[:, None])
+    front = n - 1 - np.argmin(np.where(ahead, s[None, :], np.inf)[:, ::-1], axis=1)
+    rear = np.argmax(np.where(behind, s[None, :], -np.inf), axis=1)
+    return np.stack([np.where(ahead.any(axis=1), front, -1), np.where(behind.any(axis=1), rear, -1)])
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
@@ -140,7 +156,7 @@ class FastRoad(Road):
 
     def _snapshot_now(self) -> tuple[list, np.ndarray, dict, dict]:
         """The vehicles and objects a neighbour search considers (no landmarks), their positions, each one's
-        index by ``id``, and a cache of each lane's (longitudinal coordinates, on-lane mask) of them."""
+        index by ``id``, and a cache of each lane's neighbour table (``neighbour_table``) of them."""
         entities = [v for v in self.vehicles + self.objects if not isinstance(v, Landmark)]
         positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
         return entities, positions, {id(v): i for i, v in enumerate(entities)}, {}
@@ -160,27 +176,13 @@ class FastRoad(Road):
         lane = self.network.get_lane(lane_index)
         if self.neighbour_vehicles_connected_lanes or not isinstance(lane, VECTORISED_LANES):
             return super().neighbour_vehicles(vehicle, lane_index)
-        entities, positions, index, lanes = self._snapshot or self._snapshot_now()
-        if not entities:
-            return None, None
-        if lane_index not in lanes:
-            s_lane, lat = lane_coordinates(lane, positions)
-            lanes[lane_index] = s_lane, ((np.abs(lat) <= lane.width / 2 + ON_LANE_MARGIN_M)
-                                         & (s_lane >= -lane.VEHICLE_LENGTH) & (s_lane < lane.length + lane.VEHICLE_LENGTH))
-        s_all, on_lane = lanes[lane_index]
-        s = lane_coordinates(lane, np.asarray(vehicle.position, dtype=np.float64)[None])[0][0]
-        candidate = on_lane.copy()
-        if id(vehicle) in index:
-            candidate[index[id(vehicle)]] = False
-        ahead = np.flatnonzero(candidate & (s_all >= s))
-        behind = np.flatnonzero(candidate & (s_all < s))
-        front = rear = None
-        if len(ahead):  # the nearest ahead; on a tie the last in the list (highway-env's loop order)
-            nearest = s_all[ahead].min()
-            front = entities[ahead[np.flatnonzero(s_all[ahead] == nearest)[-1]]]
-        if len(behind):  # the nearest behind; on a tie the first in the list
-            rear = entities[behind[np.argmax(s_all[behind])]]
-        return front, rear
+        entities, positions, index, tables = self._snapshot or self._snapshot_now()
+        if id(vehicle) not in index:  # not on the road: highway-env's own search
+            return super().neighbour_vehicles(vehicle, lane_index)
+        if lane_index not in tables:
+            tables[lane_index] = neighbour_table(lane, positions)
+        front, rear = tables[lane_index][:, index[id(vehicle)]]
+        return (entities[front] if front >= 0 else None), (entities[rear] if rear >= 0 else None)
 
     def step(self, dt: float) -> None:
         for vehicle in self.vehicles:

@@ -8,6 +8,7 @@ ones enter at its edges where a lane has room, keeping the density.
 from __future__ import annotations
 
 import numpy as np
+from highway_env import utils
 from highway_env.vehicle.behavior import AggressiveVehicle, DefensiveVehicle, IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -15,6 +16,11 @@ from envs.ego import EGO_ID
 from envs.road import RoadLayout
 from envs.scenarios import BEHAVIOURS, Scenario
 from envs.scene import FRAME_DT
+
+
+def clip(value: float, low: float, high: float) -> float:
+    """``np.clip`` of a scalar (the same value, NaN included) at a fraction of its cost."""
+    return min(max(value, low), high)
 
 
 class YieldingVehicle(IDMVehicle):
@@ -95,8 +101,7 @@ class PlatoonDriver(IDMVehicle):
         if self.crashed:
             return
         self.follow_road()
-        steering = float(np.clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
-                                 self.MAX_STEERING_ANGLE))
+        steering = self.steering_control(self.target_lane_index)  # already within MAX_STEERING_ANGLE
         front, _ = self.road.neighbour_vehicles(self, self.lane_index)
         ego = self.committing_ego()
         closing = ego is not None and self.trait == "closing"
@@ -106,7 +111,20 @@ class PlatoonDriver(IDMVehicle):
             acc = min(acc, self.following(front, headway))
         if ego is not None and self.trait == "courteous":
             acc = min(acc, max(self.following(ego, headway), -self.MAX_YIELD_DECEL))
-        Vehicle.act(self, {"steering": steering, "acceleration": float(np.clip(acc, -self.ACC_MAX, self.MAX_ACC))})
+        Vehicle.act(self, {"steering": steering, "acceleration": float(clip(acc, -self.ACC_MAX, self.MAX_ACC))})
+
+    def steering_control(self, target_lane_index) -> float:
+        """highway-env's lane-centre steering (``ControlledVehicle.steering_control``), the same arithmetic
+        with its scalar ``np.clip`` calls (most of its cost) as ``min``/``max``."""
+        lane = self.road.network.get_lane(target_lane_index)
+        longitudinal, lateral = lane.local_coordinates(self.position)
+        future_heading = lane.heading_at(longitudinal + self.speed * self.TAU_PURSUIT)
+        speed = utils.not_zero(self.speed)
+        heading_command = np.arcsin(clip(-self.KP_LATERAL * lateral / speed, -1.0, 1.0))
+        heading_ref = future_heading + clip(heading_command, -np.pi / 4, np.pi / 4)
+        heading_rate = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)
+        slip = np.arcsin(clip(self.LENGTH / 2 / speed * heading_rate, -1.0, 1.0))
+        return float(clip(np.arctan(2 * np.tan(slip)), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
 
     def following(self, leader, headway: float) -> float:
         """The car-following acceleration behind ``leader`` at ``headway`` (inf-free: far leaders give none)."""
