@@ -17,8 +17,6 @@ the oracle's rollouts and data collection get faster.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from highway_env.road.lane import CircularLane, SineLane, StraightLane
 from highway_env.road.road import Road, RoadNetwork
@@ -26,6 +24,7 @@ from highway_env.vehicle.objects import Landmark
 
 ON_LANE_MARGIN_M = 1.0  # highway-env's margin for "on the lane" in its neighbour search
 SEPARATION_MARGIN_M = 1e-6  # far above the rounding of a projection, so only sure gaps skip the exact test
+PRECHECK_MARGIN_M = 1e-6  # added to highway-env's collision distance pre-check: only sure misses skip the exact test
 SHORTLIST_MARGIN = 1e-6  # lanes this close to the closest are measured again by highway-env's own code
 
 
@@ -84,40 +83,24 @@ def neighbour_table(lane, positions: np.ndarray) -> np.ndarray:
     return np.stack([np.where(ahead.any(axis=1), front, -1), np.where(behind.any(axis=1), rear, -1)])
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-def _lane_measure(lane):
-    """``lane.distance_with_heading`` (a pose -> float) in plain float arithmetic, to within rounding."""
-    length = float(lane.length)
-    if isinstance(lane, StraightLane):
-        (sx, sy), (ux, uy), (lx, ly) = (map(float, v) for v in (lane.start, lane.direction, lane.direction_lateral))
-        heading = float(lane.heading)
-        amplitude, pulsation, phase = ((float(lane.amplitude), float(lane.pulsation), float(lane.phase))
-                                       if isinstance(lane, SineLane) else (0.0, 0.0, 0.0))
-
-        def measure(x: float, y: float, h: float) -> float:
-            s, r = (x - sx) * ux + (y - sy) * uy, (x - sx) * lx + (y - sy) * ly
-            r -= amplitude * math.sin(pulsation * s + phase)
-            along = heading + math.atan(amplitude * pulsation * math.cos(pulsation * s + phase))
-            return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(_wrap(h - along))
+def lane_distances(lane, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+    """``lane.distance_with_heading`` (highway-env's closest-lane measure) of N poses at once, to within rounding:
+    positions (N, 2), headings (N,)."""
+    s, lateral = lane_coordinates(lane, positions)
+    if isinstance(lane, SineLane):
+        along = lane.heading + np.arctan(lane.amplitude * lane.pulsation * np.cos(lane.pulsation * s + lane.phase))
+    elif isinstance(lane, StraightLane):
+        along = lane.heading
     else:
-        (cx, cy), radius = map(float, lane.center), float(lane.radius)
-        start, turn = float(lane.start_phase), float(lane.direction)
-
-        def measure(x: float, y: float, h: float) -> float:
-            phi = start + _wrap(math.atan2(y - cy, x - cx) - start)
-            s, r = turn * (phi - start) * radius, turn * (radius - math.hypot(x - cx, y - cy))
-            along = turn * s / radius + start + math.pi / 2 * turn
-            return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(_wrap(h - along))
-    return measure
+        along = lane.direction * s / lane.radius + lane.start_phase + np.pi / 2 * lane.direction
+    angle = (headings - along + np.pi) % (2 * np.pi) - np.pi
+    return np.abs(lateral) + np.maximum(s - lane.length, 0.0) + np.maximum(-s, 0.0) + np.abs(angle)
 
 
 class FastRoadNetwork(RoadNetwork):
     """A ``RoadNetwork`` whose closest-lane search measures the lanes in plain float arithmetic."""
 
-    _lanes = None  # (lane indexes in highway-env's search order, lanes, measures), made at the first search
+    _lanes = None  # (lane indexes in highway-env's search order, lanes, whether all are VECTORISED_LANES)
 
     @classmethod
     def sharing(cls, network: RoadNetwork) -> FastRoadNetwork:
@@ -127,23 +110,29 @@ class FastRoadNetwork(RoadNetwork):
         return fast
 
     def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None):
+        if heading is None:
+            return super().get_closest_lane_index(position, heading)
+        return self.closest_lanes(np.asarray(position, dtype=np.float64)[None], np.array([heading], np.float64))[0]
+
+    def closest_lanes(self, positions: np.ndarray, headings: np.ndarray) -> list:
+        """highway-env's ``get_closest_lane_index`` for N poses, positions (N, 2) and headings (N,): every lane
+        measured at once (``lane_distances``); where another lane comes within a hair of the closest, highway-env's
+        own measure decides, with its tie-breaking (the first closest)."""
         if self._lanes is None:
             indexes = [(a, b, i) for a, to in self.graph.items() for b, lanes in to.items() for i in range(len(lanes))]
             lanes = [self.get_lane(index) for index in indexes]
-            measures = [_lane_measure(lane) for lane in lanes] if all(
-                isinstance(lane, VECTORISED_LANES) for lane in lanes) else None
-            self._lanes = indexes, lanes, measures
-        indexes, lanes, measures = self._lanes
-        if heading is None or measures is None:
-            return super().get_closest_lane_index(position, heading)
-        x, y, h = float(position[0]), float(position[1]), float(heading)
-        distances = [measure(x, y, h) for measure in measures]
-        bound = min(distances) + SHORTLIST_MARGIN
-        near = [i for i, d in enumerate(distances) if d <= bound]
-        if len(near) > 1:  # highway-env's own measure decides, with its tie-breaking (the first closest)
-            exact = [lanes[i].distance_with_heading(position, heading) for i in near]
-            near = [near[int(np.argmin(exact))]]
-        return indexes[near[0]]
+            self._lanes = indexes, lanes, all(isinstance(lane, VECTORISED_LANES) for lane in lanes)
+        indexes, lanes, vectorised = self._lanes
+        if not vectorised:
+            return [super(FastRoadNetwork, self).get_closest_lane_index(p, h) for p, h in zip(positions, headings)]
+        distances = np.stack([lane_distances(lane, positions, headings) for lane in lanes])  # (lanes, N)
+        closest = np.argmin(distances, axis=0)
+        near = distances <= distances.min(axis=0) + SHORTLIST_MARGIN
+        for n in np.flatnonzero(near.sum(axis=0) > 1):
+            shortlist = np.flatnonzero(near[:, n])
+            exact = [lanes[i].distance_with_heading(positions[n], headings[n]) for i in shortlist]
+            closest[n] = shortlist[int(np.argmin(exact))]
+        return [indexes[i] for i in closest]
 
 
 class FastRoad(Road):
@@ -162,11 +151,7 @@ class FastRoad(Road):
         return entities, positions, {id(v): i for i, v in enumerate(entities)}, {}
 
     def act(self) -> None:
-        self._snapshot = self._snapshot_now()  # nothing moves while the drivers decide
-        try:
-            super().act()
-        finally:
-            self._snapshot = None
+        act_roads([self])
 
     def neighbour_vehicles(self, vehicle, lane_index=None):
         """The vehicles just ahead of and behind ``vehicle`` on ``lane_index`` (default: its own lane)."""
@@ -185,23 +170,99 @@ class FastRoad(Road):
         return (entities[front] if front >= 0 else None), (entities[rear] if rear >= 0 else None)
 
     def step(self, dt: float) -> None:
-        for vehicle in self.vehicles:
+        step_roads([self], dt)
+
+
+class BatchedDriver:
+    """A driver whose decisions ``act_roads`` takes for many vehicles at once, on one road or several.
+
+    ``prepare`` does the part that must run in the road's order (it may change what later drivers read,
+    such as a target lane) and says whether the driver decides this tick; ``act_batch`` (a staticmethod, one
+    function for a whole family of classes) then sets the action of each of those, reading no other's action.
+    """
+
+    def prepare(self) -> bool:
+        raise NotImplementedError
+
+    @staticmethod
+    def act_batch(drivers: list) -> None:
+        raise NotImplementedError
+
+
+def act_roads(roads: list[FastRoad]) -> None:
+    """Every vehicle of several independent roads decides (highway-env's ``Road.act`` for each), the
+    ``BatchedDriver`` families in one batch each; nothing moves meanwhile, so neighbour searches share
+    one snapshot per road."""
+    batches: dict = {}
+    for road in roads:
+        road._snapshot = road._snapshot_now()
+    try:
+        for road in roads:
+            for vehicle in road.vehicles:
+                if not isinstance(vehicle, BatchedDriver):
+                    vehicle.act()
+                elif vehicle.prepare():
+                    batches.setdefault(type(vehicle).act_batch, []).append(vehicle)
+        for act_batch, drivers in batches.items():
+            act_batch(drivers)
+    finally:
+        for road in roads:
+            road._snapshot = None
+
+
+def step_roads(roads: list[FastRoad], dt: float) -> None:
+    """highway-env's ``Road.step`` for several independent roads: every vehicle moves (its own ``step``), then
+    the closest lanes of all are searched at once (``FastRoadNetwork.closest_lanes``), then collisions are
+    handled road by road in highway-env's order, the exact test run only on the pairs that pass its distance
+    pre-check (with a hair of margin) and that no edge normal separates (``separated``)."""
+    vehicles = [v for road in roads for v in road.vehicles]
+    if not vehicles:
+        return
+    detach = not any(road.record_history for road in roads)  # a vehicle without a road skips its lane search
+    for vehicle in vehicles:
+        if detach:
+            road, vehicle.road = vehicle.road, None
             vehicle.step(dt)
-        vehicles = self.vehicles
-        if len(vehicles) > 1:  # highway-env's own distance pre-check, for all pairs at once
-            position = np.array([v.position for v in vehicles], dtype=np.float64)
-            diagonal = np.array([v.diagonal for v in vehicles], dtype=np.float64)
-            speed = np.array([v.speed for v in vehicles], dtype=np.float64)
-            delta = position[None] - position[:, None]
-            distance = np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
-            reach = (diagonal[:, None] + diagonal[None]) / 2 + speed[:, None] * dt
-            i, j = np.nonzero(np.triu(distance <= reach, k=1))
-            heading = np.array([v.heading for v in vehicles], dtype=np.float64)
-            half_size = np.array([[v.LENGTH, v.WIDTH] for v in vehicles], dtype=np.float64) / 2
-            keep = ~separated(position, heading, half_size, speed[:, None] * np.stack(
-                [np.cos(heading), np.sin(heading)], axis=1) * dt, i, j)
-            for a, b in zip(i[keep], j[keep]):
-                vehicles[a].handle_collisions(vehicles[b], dt)
-        for vehicle in vehicles:
-            for other in self.objects:
-                vehicle.handle_collisions(other, dt)
+            vehicle.road = road
+        else:
+            vehicle.step(dt)
+    position = np.array([v.position for v in vehicles], dtype=np.float64)
+    heading = np.array([v.heading for v in vehicles], dtype=np.float64)
+    if detach:
+        _update_lanes(roads, vehicles, position, heading)
+    on_road = np.repeat(np.arange(len(roads)), [len(road.vehicles) for road in roads])
+    speed = np.array([v.speed for v in vehicles], dtype=np.float64)
+    diagonal = np.array([v.diagonal for v in vehicles], dtype=np.float64)
+    reach = diagonal / 2 + speed * dt + PRECHECK_MARGIN_M  # highway-env's pre-check, as seen from each vehicle
+    delta = position[None] - position[:, None]
+    distance = np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
+    i, j = np.nonzero(np.triu((distance <= reach[:, None] + diagonal[None] / 2) & (on_road[:, None] == on_road), k=1))
+    half_size = np.array([[v.LENGTH, v.WIDTH] for v in vehicles], dtype=np.float64) / 2
+    keep = ~separated(position, heading, half_size, speed[:, None] * np.stack(
+        [np.cos(heading), np.sin(heading)], axis=1) * dt, i, j)
+    pairs = np.split(np.stack([i[keep], j[keep]], axis=1), np.searchsorted(on_road[i[keep]], np.arange(1, len(roads))))
+    objects = [(r, o) for r, road in enumerate(roads) for o in road.objects]
+    if objects:
+        object_position = np.array([o.position for _, o in objects], dtype=np.float64).reshape(-1, 2)
+        object_diagonal = np.array([o.diagonal for _, o in objects], dtype=np.float64)
+        gap = np.hypot(*(object_position[None] - position[:, None]).transpose(2, 0, 1))
+        near = (gap <= reach[:, None] + object_diagonal[None] / 2) & (on_road[:, None] == np.array([r for r, _ in objects]))
+    for r, road in enumerate(roads):
+        for a, b in pairs[r]:
+            vehicles[a].handle_collisions(vehicles[b], dt)
+        if objects:
+            for a, b in zip(*np.nonzero(near[on_road == r])):
+                road.vehicles[a].handle_collisions(objects[b][1], dt)
+
+
+def _update_lanes(roads: list[FastRoad], vehicles: list, position: np.ndarray, heading: np.ndarray) -> None:
+    """Each vehicle's lane (what highway-env's ``on_state_update`` sets), searched at once per lane network."""
+    start = np.cumsum([0] + [len(road.vehicles) for road in roads])
+    networks: dict = {}
+    for r, road in enumerate(roads):
+        networks.setdefault(id(road.network), (road.network, []))[1].append(np.arange(start[r], start[r + 1]))
+    for network, parts in networks.values():
+        rows = np.concatenate(parts)
+        for k, lane_index in zip(rows, network.closest_lanes(position[rows], heading[rows])):
+            vehicles[k].lane_index = lane_index
+            vehicles[k].lane = network.get_lane(lane_index)

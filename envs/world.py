@@ -9,6 +9,7 @@ import numpy as np
 from highway_env.vehicle.objects import Obstacle
 
 from envs.ego import EGO_ID, ReferenceEgo, TrackingEgo, make_ego
+from envs.fast_road import act_roads, step_roads
 from envs.logroad import log_road, log_traffic
 from envs.logscene import LogScene, load_log_scene
 from envs.plan import PLAN_TIMES, Plan
@@ -107,20 +108,17 @@ class World:
     # --- stepping -----------------------------------------------------------------------------
     def step_frame(self) -> list[Collision]:
         """Advance one 5 Hz frame; returns the collisions that happened in it."""
-        new: list[Collision] = []
+        return step_frames([self])[0]
+
+    def _begin_frame(self) -> None:
         if isinstance(self.ego, TrackingEgo) and self.ego.plan_expired:
             self.ego.follow(self.lane_keep_plan())  # with no fresh plan, keep the lane
-        for _ in range(self.ticks_per_frame):
-            crashed_before = {id(v) for v in self.road.vehicles if v.crashed}
-            self.road.act()
-            self.road.step(self.dt)
-            newly = [v for v in self.road.vehicles if v.crashed and id(v) not in crashed_before]
-            new.extend(self._pair_collisions(newly))
+
+    def _end_frame(self, new: list[Collision]) -> None:
         self.traffic.maintain(self.ego)
         self.frame += 1
         self.collisions.extend(new)
         self._record()
-        return new
 
     def _pair_collisions(self, newly) -> list[Collision]:
         """Pair each newly crashed vehicle with the nearest newly crashed one (or an obstacle)."""
@@ -196,3 +194,25 @@ class World:
         memo = {id(network): network, id(self._lanes): self._lanes}
         memo.update((id(lane), lane) for lane in self._lanes)
         return copy.deepcopy(self, memo)
+
+
+def step_frames(worlds: list[World]) -> list[list[Collision]]:
+    """Advance independent worlds (e.g. an episode's clones) one 5 Hz frame each, their vehicles decided and
+    moved together (``envs.fast_road.act_roads`` / ``step_roads``): each ends as its own ``step_frame`` would
+    leave it. Returns each world's collisions of the frame."""
+    if len({(w.dt, w.ticks_per_frame) for w in worlds}) > 1:
+        raise ValueError("step_frames: the worlds must share one simulation rate")
+    roads = [w.road for w in worlds]
+    new: list[list[Collision]] = [[] for _ in worlds]
+    for world in worlds:
+        world._begin_frame()
+    for _ in range(worlds[0].ticks_per_frame if worlds else 0):
+        crashed_before = [{id(v) for v in road.vehicles if v.crashed} for road in roads]
+        act_roads(roads)
+        step_roads(roads, worlds[0].dt)
+        for world, before, collisions in zip(worlds, crashed_before, new):
+            newly = [v for v in world.road.vehicles if v.crashed and id(v) not in before]
+            collisions.extend(world._pair_collisions(newly))
+    for world, collisions in zip(worlds, new):
+        world._end_frame(collisions)
+    return new

@@ -21,7 +21,7 @@ from citsim.predictors.base import (MIN_SIGMA, NUM_MODES, ConstantVelocity, Pred
                                     mode_index)
 from envs.plan import PLAN_TIMES, PLAN_WAYPOINTS, Plan
 from envs.scene import FUTURE_FRAMES, Scene
-from envs.world import World
+from envs.world import World, step_frames
 from planners.proposal import FRAME_TIMES
 
 IDM_EGO_KIND = "idm"
@@ -77,11 +77,12 @@ def rollout(world: World, scene: Scene, plans: np.ndarray, times: np.ndarray, ta
     base = ConstantVelocity().predict(scene, still, targets).mean[0, :, 0].astype(np.float64)
     mean = np.repeat(base[None], len(plans), axis=0)  # (K, N, F, 2)
     wanted = scene.ids[targets]
-    for k, plan in enumerate(plans):
-        branch = world.clone()
+    branches = [world.clone() for _ in plans]
+    for branch, plan in zip(branches, plans):
         branch.ego.follow(Plan(plan + scene.origin, times))
-        for f in range(FUTURE_FRAMES):
-            branch.step_frame()
+    for f in range(FUTURE_FRAMES):
+        step_frames(branches)  # all candidates' worlds advance together, their traffic batched
+        for k, branch in enumerate(branches):
             ids, states, _ = branch.vehicle_states()
             order = np.argsort(ids)
             at = np.clip(np.searchsorted(ids, wanted, sorter=order), 0, len(ids) - 1)
