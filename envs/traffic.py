@@ -8,19 +8,14 @@ ones enter at its edges where a lane has room, keeping the density.
 from __future__ import annotations
 
 import numpy as np
-from highway_env import utils
 from highway_env.vehicle.behavior import AggressiveVehicle, DefensiveVehicle, IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from envs.ego import EGO_ID
+from envs.fast_road import BatchedDriver
 from envs.road import RoadLayout
 from envs.scenarios import BEHAVIOURS, Scenario
 from envs.scene import FRAME_DT
-
-
-def clip(value: float, low: float, high: float) -> float:
-    """``np.clip`` of a scalar (the same value, NaN included) at a fraction of its cost."""
-    return min(max(value, low), high)
 
 
 class YieldingVehicle(IDMVehicle):
@@ -65,7 +60,7 @@ class YieldingVehicle(IDMVehicle):
         return best
 
 
-class PlatoonDriver(IDMVehicle):
+class PlatoonDriver(IDMVehicle, BatchedDriver):
     """A driver of a dense platoon: keeps its lane and its own time headway; its trait is hidden from the planner.
 
     Longitudinally it follows its leader at bumper gap ``MIN_GAP_M + speed x headway`` (a linear
@@ -98,55 +93,88 @@ class PlatoonDriver(IDMVehicle):
         """No IDM parameters to randomise: the headway is drawn by the spawner."""
 
     def act(self, action=None):
+        if self.prepare():
+            self.act_batch([self])
+
+    def prepare(self) -> bool:
+        """At a lane's end, on to the next; a crashed driver decides nothing."""
         if self.crashed:
-            return
+            return False
         self.follow_road()
-        steering = self.steering_control(self.target_lane_index)  # already within MAX_STEERING_ANGLE
-        front, _ = self.road.neighbour_vehicles(self, self.lane_index)
-        ego = self.committing_ego()
-        closing = ego is not None and self.trait == "closing"
-        headway = self.CLOSING_HEADWAY_S if closing else self.headway_s
-        acc = self.FREE_GAIN * (self.target_speed + (self.CLOSING_EXTRA_MPS if closing else 0.0) - self.speed)
-        if front is not None:
-            acc = min(acc, self.following(front, headway))
-        if ego is not None and self.trait == "courteous":
-            acc = min(acc, max(self.following(ego, headway), -self.MAX_YIELD_DECEL))
-        Vehicle.act(self, {"steering": steering, "acceleration": float(clip(acc, -self.ACC_MAX, self.MAX_ACC))})
+        return True
 
-    def steering_control(self, target_lane_index) -> float:
-        """highway-env's lane-centre steering (``ControlledVehicle.steering_control``), the same arithmetic
-        with its scalar ``np.clip`` calls (most of its cost) as ``min``/``max``."""
-        lane = self.road.network.get_lane(target_lane_index)
-        longitudinal, lateral = lane.local_coordinates(self.position)
-        future_heading = lane.heading_at(longitudinal + self.speed * self.TAU_PURSUIT)
-        speed = utils.not_zero(self.speed)
-        heading_command = np.arcsin(clip(-self.KP_LATERAL * lateral / speed, -1.0, 1.0))
-        heading_ref = future_heading + clip(heading_command, -np.pi / 4, np.pi / 4)
-        heading_rate = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)
-        slip = np.arcsin(clip(self.LENGTH / 2 / speed * heading_rate, -1.0, 1.0))
-        return float(clip(np.arctan(2 * np.tan(slip)), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
+    @staticmethod
+    def act_batch(drivers: list[PlatoonDriver]) -> None:
+        """Each driver's steering (highway-env's lane-centre control) and acceleration, as arrays over all of
+        them: every value as the driver's own scalar arithmetic would give it. The lane coordinates stay
+        highway-env's own per-driver calls (their dot products round as its BLAS does)."""
+        n = len(drivers)
+        lateral, future_heading, front_distance, ego_index = np.empty(n), np.empty(n), np.full(n, np.inf), []
+        fronts, egos = [], {}
+        for i, driver in enumerate(drivers):
+            lane = driver.road.network.get_lane(driver.target_lane_index)
+            longitudinal, lateral[i] = lane.local_coordinates(driver.position)
+            future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
+            front, _ = driver.road.neighbour_vehicles(driver, driver.lane_index)
+            fronts.append(front or driver)  # itself as a stand-in leader; its distance stays inf
+            if front is not None:
+                front_distance[i] = driver.lane_distance_to(front)
+            if id(driver.road) not in egos:
+                egos[id(driver.road)] = next((v for v in driver.road.vehicles if v.citsim_id == EGO_ID), None)
+            ego_index.append(egos[id(driver.road)] or driver)
 
-    def following(self, leader, headway: float) -> float:
-        """The car-following acceleration behind ``leader`` at ``headway`` (inf-free: far leaders give none)."""
-        gap = self.lane_distance_to(leader) - (self.LENGTH + leader.LENGTH) / 2
-        if gap > self.LEADER_RANGE_M:
-            return np.inf
-        wanted = self.MIN_GAP_M + self.speed * headway
-        closing = leader.speed * np.cos(leader.heading - self.heading) - self.speed
-        return self.GAP_GAIN * (gap - wanted) + self.SPEED_GAIN * closing
+        def values(name: str, among=drivers) -> np.ndarray:
+            return np.array([getattr(v, name) for v in among], dtype=np.float64)
 
-    def committing_ego(self):
-        """The ego, when it moves sideways towards this lane from the next one, alongside or just ahead."""
-        ego = next((v for v in self.road.vehicles if v.citsim_id == EGO_ID), None)
-        if ego is None:
-            return None
-        width = self.lane.width_at(0.0)
-        dx = ego.position[0] - self.position[0]
-        dy = self.position[1] - ego.position[1]
-        towards = ego.speed * np.sin(ego.heading) * np.sign(dy)
-        lo, hi = self.ALONGSIDE_M
-        return ego if lo < dx < hi and 0.25 * width < abs(dy) < 1.5 * width and towards > self.COMMIT_LATERAL_MPS \
-            else None
+        speed, heading, length = values("speed"), values("heading"), values("LENGTH")
+        steering = _lane_steering(lateral, future_heading, speed, heading, length, values("KP_LATERAL"),
+                                  values("KP_HEADING"), values("MAX_STEERING_ANGLE"))
+        ego_x, ego_y = np.array([e.position for e in ego_index], dtype=np.float64).reshape(-1, 2).T
+        position = np.array([d.position for d in drivers], dtype=np.float64).reshape(-1, 2)
+        width = np.array([d.lane.width_at(0.0) for d in drivers], dtype=np.float64)
+        dx, dy = ego_x - position[:, 0], position[:, 1] - ego_y
+        towards = values("speed", ego_index) * np.sin(values("heading", ego_index)) * np.sign(dy)
+        low, high = np.array([d.ALONGSIDE_M for d in drivers], dtype=np.float64).reshape(-1, 2).T
+        committing = (np.array([e is not d for e, d in zip(ego_index, drivers)]) & (low < dx) & (dx < high)
+                      & (0.25 * width < np.abs(dy)) & (np.abs(dy) < 1.5 * width) & (towards > values("COMMIT_LATERAL_MPS")))
+        trait = np.array([d.trait for d in drivers])
+        closing = committing & (trait == "closing")
+        headway = np.where(closing, values("CLOSING_HEADWAY_S"), values("headway_s"))
+        acc = values("FREE_GAIN") * (values("target_speed") + np.where(closing, values("CLOSING_EXTRA_MPS"), 0.0) - speed)
+
+        def following(distance: np.ndarray, leaders: list) -> np.ndarray:
+            gap = distance - (length + values("LENGTH", leaders)) / 2
+            wanted = values("MIN_GAP_M") + speed * headway
+            closing_speed = values("speed", leaders) * np.cos(values("heading", leaders) - heading) - speed
+            return np.where(gap > values("LEADER_RANGE_M"), np.inf,
+                            values("GAP_GAIN") * (gap - wanted) + values("SPEED_GAIN") * closing_speed)
+
+        behind_front = following(front_distance, fronts)
+        acc = np.where(behind_front < acc, behind_front, acc)  # Python's min(acc, ...), ties included
+        yielding = np.flatnonzero(committing & (trait == "courteous"))
+        if len(yielding):
+            ego_distance = np.full(n, np.inf)
+            ego_distance[yielding] = [drivers[i].lane_distance_to(ego_index[i]) for i in yielding]
+            behind_ego = following(ego_distance, ego_index)
+            floor = -values("MAX_YIELD_DECEL")
+            behind_ego = np.where(floor > behind_ego, floor, behind_ego)
+            courteous = np.zeros(n, bool)
+            courteous[yielding] = True
+            acc = np.where(courteous & (behind_ego < acc), behind_ego, acc)
+        acc = np.clip(acc, -values("ACC_MAX"), values("MAX_ACC"))
+        for driver, steer, a in zip(drivers, steering, acc):
+            Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
+
+
+def _lane_steering(lateral, future_heading, speed, heading, length, kp_lateral, kp_heading, max_angle) -> np.ndarray:
+    """highway-env's ``ControlledVehicle.steering_control`` for arrays: lateral offset to the target lane and
+    its heading ``TAU_PURSUIT`` ahead -> a lateral speed -> a heading -> a heading rate -> a steering angle."""
+    speed = np.where(np.abs(speed) > 1e-2, speed, np.where(speed >= 0, 1e-2, -1e-2))  # utils.not_zero
+    heading_command = np.arcsin(np.clip(-kp_lateral * lateral / speed, -1, 1))
+    heading_ref = future_heading + np.clip(heading_command, -np.pi / 4, np.pi / 4)
+    heading_rate = kp_heading * (((heading_ref - heading) + np.pi) % (2 * np.pi) - np.pi)  # utils.wrap_to_pi
+    slip = np.arcsin(np.clip(length / 2 / speed * heading_rate, -1, 1))
+    return np.clip(np.arctan(2 * np.tan(slip)), -max_angle, max_angle)
 
 
 class CourteousDriver(PlatoonDriver):
