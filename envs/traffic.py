@@ -106,62 +106,78 @@ class PlatoonDriver(IDMVehicle, BatchedDriver):
     @staticmethod
     def act_batch(drivers: list[PlatoonDriver]) -> None:
         """Each driver's steering (highway-env's lane-centre control) and acceleration, as arrays over all of
-        them: every value as the driver's own scalar arithmetic would give it. The lane coordinates stay
-        highway-env's own per-driver calls (their dot products round as its BLAS does)."""
+        them: every value as the driver's own scalar arithmetic would give it. Lane coordinates stay
+        highway-env's own calls (their dot products round as its BLAS does), made once per vehicle and lane.
+        The tuning constants are read from each driver's class (the spawner varies only headway and speed)."""
         n = len(drivers)
-        lateral, future_heading, front_distance, ego_index = np.empty(n), np.empty(n), np.full(n, np.inf), []
-        fronts, egos = [], {}
+        coordinates: dict = {}
+
+        def on(lane, vehicle) -> tuple[float, float]:
+            key = id(lane), id(vehicle)
+            if key not in coordinates:
+                coordinates[key] = lane.local_coordinates(vehicle.position)
+            return coordinates[key]
+
+        lateral, future_heading, front_distance = np.empty(n), np.empty(n), np.full(n, np.inf)
+        fronts, egos, ego_of = [], {}, []
         for i, driver in enumerate(drivers):
             lane = driver.road.network.get_lane(driver.target_lane_index)
-            longitudinal, lateral[i] = lane.local_coordinates(driver.position)
+            longitudinal, lateral[i] = on(lane, driver)
             future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
             front, _ = driver.road.neighbour_vehicles(driver, driver.lane_index)
-            fronts.append(front or driver)  # itself as a stand-in leader; its distance stays inf
-            if front is not None:
-                front_distance[i] = driver.lane_distance_to(front)
+            fronts.append(driver if front is None else front)  # itself as a stand-in leader at distance inf
+            if front is not None:  # Vehicle.lane_distance_to
+                front_distance[i] = on(driver.lane, front)[0] - on(driver.lane, driver)[0]
             if id(driver.road) not in egos:
                 egos[id(driver.road)] = next((v for v in driver.road.vehicles if v.citsim_id == EGO_ID), None)
-            ego_index.append(egos[id(driver.road)] or driver)
+            ego_of.append(egos[id(driver.road)])
+        has_ego = np.array([e is not None for e in ego_of])
+        ego_of = [driver if e is None else e for e, driver in zip(ego_of, drivers)]  # stand-ins, never committing
+        classes: dict = {}
+        kind = np.array([classes.setdefault(type(d), len(classes)) for d in drivers])
 
-        def values(name: str, among=drivers) -> np.ndarray:
+        def constant(name: str) -> np.ndarray:
+            return np.array([getattr(c, name) for c in classes], dtype=np.float64)[kind]
+
+        def state(name: str, among: list) -> np.ndarray:
             return np.array([getattr(v, name) for v in among], dtype=np.float64)
 
-        speed, heading, length = values("speed"), values("heading"), values("LENGTH")
-        steering = _lane_steering(lateral, future_heading, speed, heading, length, values("KP_LATERAL"),
-                                  values("KP_HEADING"), values("MAX_STEERING_ANGLE"))
-        ego_x, ego_y = np.array([e.position for e in ego_index], dtype=np.float64).reshape(-1, 2).T
+        speed, heading, length = state("speed", drivers), state("heading", drivers), constant("LENGTH")
+        steering = _lane_steering(lateral, future_heading, speed, heading, length, constant("KP_LATERAL"),
+                                  constant("KP_HEADING"), constant("MAX_STEERING_ANGLE"))
+        ego_x, ego_y = np.array([e.position for e in ego_of], dtype=np.float64).reshape(-1, 2).T
         position = np.array([d.position for d in drivers], dtype=np.float64).reshape(-1, 2)
         width = np.array([d.lane.width_at(0.0) for d in drivers], dtype=np.float64)
         dx, dy = ego_x - position[:, 0], position[:, 1] - ego_y
-        towards = values("speed", ego_index) * np.sin(values("heading", ego_index)) * np.sign(dy)
-        low, high = np.array([d.ALONGSIDE_M for d in drivers], dtype=np.float64).reshape(-1, 2).T
-        committing = (np.array([e is not d for e, d in zip(ego_index, drivers)]) & (low < dx) & (dx < high)
-                      & (0.25 * width < np.abs(dy)) & (np.abs(dy) < 1.5 * width) & (towards > values("COMMIT_LATERAL_MPS")))
-        trait = np.array([d.trait for d in drivers])
+        towards = state("speed", ego_of) * np.sin(state("heading", ego_of)) * np.sign(dy)
+        low, high = np.array([c.ALONGSIDE_M for c in classes], dtype=np.float64).reshape(-1, 2)[kind].T
+        committing = (has_ego & (low < dx) & (dx < high) & (0.25 * width < np.abs(dy)) & (np.abs(dy) < 1.5 * width)
+                      & (towards > constant("COMMIT_LATERAL_MPS")))
+        trait = np.array([c.trait for c in classes])[kind]
         closing = committing & (trait == "closing")
-        headway = np.where(closing, values("CLOSING_HEADWAY_S"), values("headway_s"))
-        acc = values("FREE_GAIN") * (values("target_speed") + np.where(closing, values("CLOSING_EXTRA_MPS"), 0.0) - speed)
+        headway = np.where(closing, constant("CLOSING_HEADWAY_S"), state("headway_s", drivers))
+        acc = constant("FREE_GAIN") * (state("target_speed", drivers) + np.where(closing, constant("CLOSING_EXTRA_MPS"),
+                                                                                  0.0) - speed)
 
         def following(distance: np.ndarray, leaders: list) -> np.ndarray:
-            gap = distance - (length + values("LENGTH", leaders)) / 2
-            wanted = values("MIN_GAP_M") + speed * headway
-            closing_speed = values("speed", leaders) * np.cos(values("heading", leaders) - heading) - speed
-            return np.where(gap > values("LEADER_RANGE_M"), np.inf,
-                            values("GAP_GAIN") * (gap - wanted) + values("SPEED_GAIN") * closing_speed)
+            gap = distance - (length + state("LENGTH", leaders)) / 2
+            wanted = constant("MIN_GAP_M") + speed * headway
+            closing_speed = state("speed", leaders) * np.cos(state("heading", leaders) - heading) - speed
+            return np.where(gap > constant("LEADER_RANGE_M"), np.inf,
+                            constant("GAP_GAIN") * (gap - wanted) + constant("SPEED_GAIN") * closing_speed)
 
         behind_front = following(front_distance, fronts)
         acc = np.where(behind_front < acc, behind_front, acc)  # Python's min(acc, ...), ties included
-        yielding = np.flatnonzero(committing & (trait == "courteous"))
-        if len(yielding):
+        yielding = committing & (trait == "courteous")
+        if yielding.any():
             ego_distance = np.full(n, np.inf)
-            ego_distance[yielding] = [drivers[i].lane_distance_to(ego_index[i]) for i in yielding]
-            behind_ego = following(ego_distance, ego_index)
-            floor = -values("MAX_YIELD_DECEL")
-            behind_ego = np.where(floor > behind_ego, floor, behind_ego)
-            courteous = np.zeros(n, bool)
-            courteous[yielding] = True
-            acc = np.where(courteous & (behind_ego < acc), behind_ego, acc)
-        acc = np.clip(acc, -values("ACC_MAX"), values("MAX_ACC"))
+            for i in np.flatnonzero(yielding):
+                ego_distance[i] = on(drivers[i].lane, ego_of[i])[0] - on(drivers[i].lane, drivers[i])[0]
+            behind_ego = following(ego_distance, ego_of)
+            floor = -constant("MAX_YIELD_DECEL")
+            behind_ego = np.where(floor > behind_ego, floor, behind_ego)  # Python's max(..., floor)
+            acc = np.where(yielding & (behind_ego < acc), behind_ego, acc)
+        acc = np.clip(acc, -constant("ACC_MAX"), constant("MAX_ACC"))
         for driver, steer, a in zip(drivers, steering, acc):
             Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
 
