@@ -20,6 +20,11 @@ from envs.plan import Plan, densify
 EGO_ID = 0
 
 
+def clip(value: float, low: float, high: float) -> float:
+    """``np.clip`` of one number (the same value, NaN included), without its array overhead."""
+    return min(max(value, low), high)
+
+
 class TrackingEgo(Vehicle):
     MAX_ACCELERATION = 4.0  # m/s^2
     MAX_DECELERATION = 8.0  # m/s^2
@@ -57,7 +62,7 @@ class TrackingEgo(Vehicle):
         return self.clock - self._plan_start >= self._plan_duration - 1e-9
 
     def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        i = int(np.clip(round(t / self.dt), 0, len(self._ref_t) - 1))
+        i = int(clip(round(t / self.dt), 0, len(self._ref_t) - 1))
         return self._ref_pos[i], self._ref_vel[i]
 
     def act(self, action=None) -> None:
@@ -73,8 +78,8 @@ class TrackingEgo(Vehicle):
         ref_acc = (float(np.linalg.norm(ref_next_vel)) - ref_speed) / self.dt
         along_error = float((ref_pos - self.position) @ direction)
         acc = ref_acc + self.K_SPEED * (ref_speed - self.speed) + self.K_POSITION * along_error
-        acc = np.clip(acc, self._last_acc - self.MAX_JERK * self.dt, self._last_acc + self.MAX_JERK * self.dt)
-        acc = float(np.clip(acc, -self.MAX_DECELERATION, self.MAX_ACCELERATION))
+        acc = clip(acc, self._last_acc - self.MAX_JERK * self.dt, self._last_acc + self.MAX_JERK * self.dt)
+        acc = float(clip(acc, -self.MAX_DECELERATION, self.MAX_ACCELERATION))
         if self.speed <= 0.0 and acc < 0.0:
             acc = 0.0
 
@@ -82,11 +87,11 @@ class TrackingEgo(Vehicle):
         distance = max(float(np.linalg.norm(to_target)), self.MIN_LOOKAHEAD_M)
         alpha = np.arctan2(to_target[1], to_target[0]) - self.heading
         curvature = 2.0 * np.sin(alpha) / distance
-        sin_beta = np.clip(curvature * self.LENGTH / 2.0, -0.99, 0.99)
+        sin_beta = clip(curvature * self.LENGTH / 2.0, -0.99, 0.99)
         steer = float(np.arctan(2.0 * np.tan(np.arcsin(sin_beta))))
-        steer = np.clip(steer, self._last_steer - self.MAX_STEERING_RATE * self.dt,
-                        self._last_steer + self.MAX_STEERING_RATE * self.dt)
-        steer = float(np.clip(steer, -self.MAX_STEERING, self.MAX_STEERING))
+        steer = clip(steer, self._last_steer - self.MAX_STEERING_RATE * self.dt,
+                     self._last_steer + self.MAX_STEERING_RATE * self.dt)
+        steer = float(clip(steer, -self.MAX_STEERING, self.MAX_STEERING))
 
         self._last_acc, self._last_steer = acc, steer
         self.action = {"steering": steer, "acceleration": acc}

@@ -145,7 +145,7 @@ class FastRoad(Road):
 
     def _snapshot_now(self) -> tuple[list, np.ndarray, dict, dict]:
         """The vehicles and objects a neighbour search considers (no landmarks), their positions, each one's
-        index by ``id``, and a cache of each lane's neighbour table (``neighbour_table``) of them."""
+        index by ``id``, and a cache of each lane's (fronts, rears) of them (``neighbour_table``)."""
         entities = [v for v in self.vehicles + self.objects if not isinstance(v, Landmark)]
         positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
         return entities, positions, {id(v): i for i, v in enumerate(entities)}, {}
@@ -165,9 +165,10 @@ class FastRoad(Road):
         if id(vehicle) not in index:  # not on the road: highway-env's own search
             return super().neighbour_vehicles(vehicle, lane_index)
         if lane_index not in tables:
-            tables[lane_index] = neighbour_table(lane, positions)
-        front, rear = tables[lane_index][:, index[id(vehicle)]]
-        return (entities[front] if front >= 0 else None), (entities[rear] if rear >= 0 else None)
+            tables[lane_index] = [[entities[k] if k >= 0 else None for k in row]
+                                  for row in neighbour_table(lane, positions).tolist()]
+        fronts, rears = tables[lane_index]
+        return fronts[index[id(vehicle)]], rears[index[id(vehicle)]]
 
     def step(self, dt: float) -> None:
         step_roads([self], dt)
