@@ -67,15 +67,15 @@ def separated(position: np.ndarray, heading: np.ndarray, half_size: np.ndarray, 
     return gap.max(axis=1) > SEPARATION_MARGIN_M
 
 
-def neighbour_table(lane, positions: np.ndarray) -> np.ndarray:
-    """(2, N) for each of N entities at ``positions`` (N, 2): the index of the nearest other entity on ``lane``
-    ahead of it (on a tie the last; -1 if none) and behind it (on a tie the first): highway-env's
-    ``Road.neighbour_vehicles`` for all of them at once, in its loop order."""
+def neighbour_table(lane, positions: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """(2, N) for each of N entities at ``positions`` (N, 2): the index of the nearest other entity of its
+    ``group`` (N,; its road) on ``lane`` ahead of it (on a tie the last; -1 if none) and behind it (on a tie
+    the first): highway-env's ``Road.neighbour_vehicles`` for all of them at once, in its loop order."""
     s, lateral = lane_coordinates(lane, positions)
     on_lane = ((np.abs(lateral) <= lane.width / 2 + ON_LANE_MARGIN_M)
                & (s >= -lane.VEHICLE_LENGTH) & (s < lane.length + lane.VEHICLE_LENGTH))
     n = len(s)
-    other = on_lane[None, :] & ~np.eye(n, dtype=bool)  # row: the entity asking, column: a candidate
+    other = on_lane[None, :] & (group[None, :] == group[:, None]) & ~np.eye(n, dtype=bool)  # row asks, column answers
     ahead = other & (s[None, :] >= s[:, None])
     behind = other & (s[None, :] < s[:, None])
     front = n - 1 - np.argmin(np.where(ahead, s[None, :], np.inf)[:, ::-1], axis=1)
@@ -141,14 +141,7 @@ class FastRoad(Road):
     def __init__(self, network: RoadNetwork | None = None, **kwargs):
         super().__init__(network=FastRoadNetwork.sharing(network or RoadNetwork()), **kwargs)
 
-    _snapshot = None  # while the drivers decide (``act``): what ``_snapshot_now`` gives, shared by every search
-
-    def _snapshot_now(self) -> tuple[list, np.ndarray, dict, dict]:
-        """The vehicles and objects a neighbour search considers (no landmarks), their positions, each one's
-        index by ``id``, and a cache of each lane's (fronts, rears) of them (``neighbour_table``)."""
-        entities = [v for v in self.vehicles + self.objects if not isinstance(v, Landmark)]
-        positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
-        return entities, positions, {id(v): i for i, v in enumerate(entities)}, {}
+    _snapshot = None  # while the drivers decide (``act_roads``): its roads' ``snapshot``, shared by every search
 
     def act(self) -> None:
         act_roads([self])
@@ -161,13 +154,13 @@ class FastRoad(Road):
         lane = self.network.get_lane(lane_index)
         if self.neighbour_vehicles_connected_lanes or not isinstance(lane, VECTORISED_LANES):
             return super().neighbour_vehicles(vehicle, lane_index)
-        entities, positions, index, tables = self._snapshot or self._snapshot_now()
+        entities, positions, group, index, tables = self._snapshot or snapshot([self])
         if id(vehicle) not in index:  # not on the road: highway-env's own search
             return super().neighbour_vehicles(vehicle, lane_index)
-        if lane_index not in tables:
-            tables[lane_index] = [[entities[k] if k >= 0 else None for k in row]
-                                  for row in neighbour_table(lane, positions).tolist()]
-        fronts, rears = tables[lane_index]
+        if id(lane) not in tables:
+            tables[id(lane)] = [[entities[k] if k >= 0 else None for k in row]
+                                for row in neighbour_table(lane, positions, group).tolist()]
+        fronts, rears = tables[id(lane)]
         return fronts[index[id(vehicle)]], rears[index[id(vehicle)]]
 
     def step(self, dt: float) -> None:
@@ -190,13 +183,25 @@ class BatchedDriver:
         raise NotImplementedError
 
 
+def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, np.ndarray, dict, dict]:
+    """What a neighbour search on these roads considers: their vehicles and objects (no landmarks), the
+    positions (N, 2), each one's road (N,), each one's index by ``id``, and a cache of each lane's (fronts,
+    rears) of them all (``neighbour_table``, by the lane's ``id``)."""
+    entities = [v for road in roads for v in road.vehicles + road.objects if not isinstance(v, Landmark)]
+    group = np.array([r for r, road in enumerate(roads) for v in road.vehicles + road.objects
+                      if not isinstance(v, Landmark)], dtype=np.int64)
+    positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
+    return entities, positions, group, {id(v): i for i, v in enumerate(entities)}, {}
+
+
 def act_roads(roads: list[FastRoad]) -> None:
     """Every vehicle of several independent roads decides (highway-env's ``Road.act`` for each), the
-    ``BatchedDriver`` families in one batch each; nothing moves meanwhile, so neighbour searches share
-    one snapshot per road."""
+    ``BatchedDriver`` families in one batch each; nothing moves meanwhile, so all neighbour searches share
+    one snapshot of all the roads (each lane's neighbours of every road found at once)."""
     batches: dict = {}
+    shared = snapshot(roads)
     for road in roads:
-        road._snapshot = road._snapshot_now()
+        road._snapshot = shared
     try:
         for road in roads:
             for vehicle in road.vehicles:
