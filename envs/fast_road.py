@@ -219,8 +219,7 @@ def act_roads(roads: list[FastRoad]) -> None:
 def step_roads(roads: list[FastRoad], dt: float) -> None:
     """highway-env's ``Road.step`` for several independent roads: every vehicle moves (its own ``step``), then
     the closest lanes of all are searched at once (``FastRoadNetwork.closest_lanes``), then collisions are
-    handled road by road in highway-env's order, the exact test run only on the pairs that pass its distance
-    pre-check (with a hair of margin) and that no edge normal separates (``separated``)."""
+    handled road by road in highway-env's order (``_handle_collisions``)."""
     vehicles = [v for road in roads for v in road.vehicles]
     if not vehicles:
         return
@@ -236,29 +235,39 @@ def step_roads(roads: list[FastRoad], dt: float) -> None:
     heading = np.array([v.heading for v in vehicles], dtype=np.float64)
     if detach:
         _update_lanes(roads, vehicles, position, heading)
-    on_road = np.repeat(np.arange(len(roads)), [len(road.vehicles) for road in roads])
-    speed = np.array([v.speed for v in vehicles], dtype=np.float64)
-    diagonal = np.array([v.diagonal for v in vehicles], dtype=np.float64)
-    reach = diagonal / 2 + speed * dt + PRECHECK_MARGIN_M  # highway-env's pre-check, as seen from each vehicle
-    delta = position[None] - position[:, None]
-    distance = np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
-    i, j = np.nonzero(np.triu((distance <= reach[:, None] + diagonal[None] / 2) & (on_road[:, None] == on_road), k=1))
-    half_size = np.array([[v.LENGTH, v.WIDTH] for v in vehicles], dtype=np.float64) / 2
+    _handle_collisions(roads, vehicles, position, heading, dt)
+
+
+def _handle_collisions(roads: list[FastRoad], vehicles: list, position: np.ndarray, heading: np.ndarray,
+                       dt: float) -> None:
+    """highway-env's collision loop of each road (every pair of vehicles, then every vehicle with every object),
+    the exact test skipped where its distance pre-check (with a hair of margin) or ``separated`` rules it out."""
+    n = len(vehicles)
+    bodies = vehicles + [o for road in roads for o in road.objects]
+    road_of = np.concatenate([np.repeat(np.arange(len(roads)), [len(road.vehicles) for road in roads]),
+                              np.repeat(np.arange(len(roads)), [len(road.objects) for road in roads])])
+    if len(bodies) > n:
+        position = np.concatenate([position, np.array([o.position for o in bodies[n:]], dtype=np.float64)])
+        heading = np.concatenate([heading, np.array([o.heading for o in bodies[n:]], dtype=np.float64)])
+    speed = np.array([b.speed for b in bodies], dtype=np.float64)
+    diagonal = np.array([b.diagonal for b in bodies], dtype=np.float64)
+    half_size = np.array([[b.LENGTH, b.WIDTH] for b in bodies], dtype=np.float64) / 2
+    reach = diagonal[:n] / 2 + speed[:n] * dt + PRECHECK_MARGIN_M  # highway-env's pre-check, seen from a vehicle
+    delta = position[None] - position[:n, None]
+    near = (np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2) <= reach[:, None] + diagonal[None] / 2) & (
+        road_of[:n, None] == road_of[None])
+    near[:, :n] = np.triu(near[:, :n], k=1)
+    i, j = np.nonzero(near)
     keep = ~separated(position, heading, half_size, speed[:, None] * np.stack(
         [np.cos(heading), np.sin(heading)], axis=1) * dt, i, j)
-    pairs = np.split(np.stack([i[keep], j[keep]], axis=1), np.searchsorted(on_road[i[keep]], np.arange(1, len(roads))))
-    objects = [(r, o) for r, road in enumerate(roads) for o in road.objects]
-    if objects:
-        object_position = np.array([o.position for _, o in objects], dtype=np.float64).reshape(-1, 2)
-        object_diagonal = np.array([o.diagonal for _, o in objects], dtype=np.float64)
-        gap = np.hypot(*(object_position[None] - position[:, None]).transpose(2, 0, 1))
-        near = (gap <= reach[:, None] + object_diagonal[None] / 2) & (on_road[:, None] == np.array([r for r, _ in objects]))
-    for r, road in enumerate(roads):
-        for a, b in pairs[r]:
-            vehicles[a].handle_collisions(vehicles[b], dt)
-        if objects:
-            for a, b in zip(*np.nonzero(near[on_road == r])):
-                road.vehicles[a].handle_collisions(objects[b][1], dt)
+    i, j = i[keep], j[keep]
+    bounds = np.searchsorted(road_of[i], np.arange(len(roads) + 1))
+    for start, end in zip(bounds[:-1], bounds[1:]):  # road by road: its vehicle pairs, then its objects
+        pair = j[start:end] < n
+        for a, b in zip(i[start:end][pair], j[start:end][pair]):
+            bodies[a].handle_collisions(bodies[b], dt)
+        for a, b in zip(i[start:end][~pair], j[start:end][~pair]):
+            bodies[a].handle_collisions(bodies[b], dt)
 
 
 def _update_lanes(roads: list[FastRoad], vehicles: list, position: np.ndarray, heading: np.ndarray) -> None:

@@ -18,7 +18,44 @@ from envs.scenarios import BEHAVIOURS, Scenario
 from envs.scene import FRAME_DT
 
 
-class YieldingVehicle(IDMVehicle):
+class IDMDriver(IDMVehicle, BatchedDriver):
+    """highway-env's IDM/MOBIL driver, its steering decided in one batch with the others' (``act_batch``)."""
+
+    def act(self, action=None):
+        if self.prepare():
+            self.act_batch([self])
+
+    def prepare(self) -> bool:
+        """Follow the road and change lanes (MOBIL) in the road's order; a crashed driver decides nothing."""
+        if self.crashed:
+            return False
+        self.follow_road()
+        if self.enable_lane_change:
+            self.change_lane_policy()
+        return True
+
+    @staticmethod
+    def act_batch(drivers: list[IDMDriver]) -> None:
+        """highway-env's ``IDMVehicle.act`` after the lane decision: the lane-centre steering as arrays, the IDM
+        acceleration behind the leader on the driver's lane (and on its target lane while it changes)."""
+        steering = lane_steering(drivers, {})
+        acc = np.empty(len(drivers))
+        for i, driver in enumerate(drivers):
+            acc[i] = driver.acceleration(driver, *driver.road.neighbour_vehicles(driver, driver.lane_index))
+            if driver.lane_index != driver.target_lane_index:
+                acc[i] = min(acc[i], driver.acceleration(
+                    driver, *driver.road.neighbour_vehicles(driver, driver.target_lane_index)))
+        acc = np.clip(acc, -np.array([d.ACC_MAX for d in drivers], dtype=np.float64),
+                      np.array([d.ACC_MAX for d in drivers], dtype=np.float64))
+        for driver, steer, a in zip(drivers, steering, acc):
+            Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
+            driver.respond()
+
+    def respond(self) -> None:
+        """A last word on the action just set; a plain IDM driver has none."""
+
+
+class YieldingVehicle(IDMDriver):
     """A courteous IDM/MOBIL driver that opens a gap for a car visibly moving into its lane.
 
     A vehicle in an adjacent lane, ahead or alongside, whose lateral speed
@@ -32,10 +69,7 @@ class YieldingVehicle(IDMVehicle):
     MIN_LATERAL_SPEED = 0.3  # m/s towards this lane
     MAX_YIELD_DECEL = 4.0
 
-    def act(self, action=None):
-        super().act()
-        if self.crashed:
-            return
+    def respond(self) -> None:
         merging = self.merging_vehicle()
         if merging is not None:
             yield_acc = self.acceleration(ego_vehicle=self, front_vehicle=merging)
@@ -118,12 +152,10 @@ class PlatoonDriver(IDMVehicle, BatchedDriver):
                 coordinates[key] = lane.local_coordinates(vehicle.position)
             return coordinates[key]
 
-        lateral, future_heading, front_distance = np.empty(n), np.empty(n), np.full(n, np.inf)
+        steering = lane_steering(drivers, coordinates)
+        front_distance = np.full(n, np.inf)
         fronts, egos, ego_of = [], {}, []
         for i, driver in enumerate(drivers):
-            lane = driver.road.network.get_lane(driver.target_lane_index)
-            longitudinal, lateral[i] = on(lane, driver)
-            future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
             front, _ = driver.road.neighbour_vehicles(driver, driver.lane_index)
             fronts.append(driver if front is None else front)  # itself as a stand-in leader at distance inf
             if front is not None:  # Vehicle.lane_distance_to
@@ -143,8 +175,6 @@ class PlatoonDriver(IDMVehicle, BatchedDriver):
             return np.array([getattr(v, name) for v in among], dtype=np.float64)
 
         speed, heading, length = state("speed", drivers), state("heading", drivers), constant("LENGTH")
-        steering = _lane_steering(lateral, future_heading, speed, heading, length, constant("KP_LATERAL"),
-                                  constant("KP_HEADING"), constant("MAX_STEERING_ANGLE"))
         ego_x, ego_y = np.array([e.position for e in ego_of], dtype=np.float64).reshape(-1, 2).T
         position = np.array([d.position for d in drivers], dtype=np.float64).reshape(-1, 2)
         width = np.array([d.lane.width_at(0.0) for d in drivers], dtype=np.float64)
@@ -182,9 +212,24 @@ class PlatoonDriver(IDMVehicle, BatchedDriver):
             Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
 
 
-def _lane_steering(lateral, future_heading, speed, heading, length, kp_lateral, kp_heading, max_angle) -> np.ndarray:
-    """highway-env's ``ControlledVehicle.steering_control`` for arrays: lateral offset to the target lane and
-    its heading ``TAU_PURSUIT`` ahead -> a lateral speed -> a heading -> a heading rate -> a steering angle."""
+def lane_steering(drivers: list, coordinates: dict) -> np.ndarray:
+    """highway-env's ``ControlledVehicle.steering_control`` towards each driver's target lane, as arrays: the
+    lateral offset and the lane's heading ``TAU_PURSUIT`` ahead -> a lateral speed -> a heading -> a heading
+    rate -> a steering angle. Lane coordinates are highway-env's own (kept in ``coordinates`` by lane and
+    vehicle ``id``)."""
+    n = len(drivers)
+    lateral, future_heading = np.empty(n), np.empty(n)
+    for i, driver in enumerate(drivers):
+        lane = driver.road.network.get_lane(driver.target_lane_index)
+        key = id(lane), id(driver)
+        if key not in coordinates:
+            coordinates[key] = lane.local_coordinates(driver.position)
+        longitudinal, lateral[i] = coordinates[key]
+        future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
+    speed = np.array([d.speed for d in drivers], dtype=np.float64)
+    heading = np.array([d.heading for d in drivers], dtype=np.float64)
+    length, kp_lateral, kp_heading, max_angle = np.array(
+        [(d.LENGTH, d.KP_LATERAL, d.KP_HEADING, d.MAX_STEERING_ANGLE) for d in drivers], dtype=np.float64).reshape(-1, 4).T
     speed = np.where(np.abs(speed) > 1e-2, speed, np.where(speed >= 0, 1e-2, -1e-2))  # utils.not_zero
     heading_command = np.arcsin(np.clip(-kp_lateral * lateral / speed, -1, 1))
     heading_ref = future_heading + np.clip(heading_command, -np.pi / 4, np.pi / 4)
@@ -206,7 +251,7 @@ class IgnoringDriver(PlatoonDriver):
 
 
 BEHAVIOUR_CLASSES = {
-    "idm": IDMVehicle,
+    "idm": IDMDriver,
     "aggressive": AggressiveVehicle,
     "defensive": DefensiveVehicle,
     "yielding": YieldingVehicle,
