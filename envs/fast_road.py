@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from highway_env.road.lane import CircularLane, SineLane, StraightLane
 from highway_env.road.road import Road, RoadNetwork
+from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark
 
 ON_LANE_MARGIN_M = 1.0  # highway-env's margin for "on the lane" in its neighbour search
@@ -168,11 +169,13 @@ class FastRoad(Road):
 
 
 class BatchedDriver:
-    """A driver whose decisions ``act_roads`` takes for many vehicles at once, on one road or several.
+    """A vehicle whose decisions and moves are made for many vehicles at once, on one road or several.
 
-    ``prepare`` does the part that must run in the road's order (it may change what later drivers read,
-    such as a target lane) and says whether the driver decides this tick; ``act_batch`` (a staticmethod, one
-    function for a whole family of classes) then sets the action of each of those, reading no other's action.
+    Deciding (``act_roads``): ``prepare`` does the part that must run in the road's order (it may change what
+    later drivers read, such as a target lane) and says whether the driver decides this tick; ``act_batch`` (a
+    staticmethod, one function for a whole family of classes) then sets the action of each of those, reading
+    no other's action. Moving: its ``step`` is ``before_move`` and then highway-env's ``Vehicle.step``, which
+    ``step_roads`` does for all such vehicles at once (``move``).
     """
 
     def prepare(self) -> bool:
@@ -181,6 +184,33 @@ class BatchedDriver:
     @staticmethod
     def act_batch(drivers: list) -> None:
         raise NotImplementedError
+
+    def before_move(self, dt: float) -> None:
+        """The vehicle's own part of a step, before it moves."""
+
+    def step(self, dt: float) -> None:
+        self.before_move(dt)
+        Vehicle.step(self, dt)
+
+
+def move(vehicles: list, dt: float) -> None:
+    """highway-env's ``Vehicle.step`` for many vehicles, its bicycle model as arrays: the same arithmetic, so
+    the same states; their lanes are left to the caller (``on_state_update`` is not run)."""
+    for vehicle in vehicles:
+        vehicle.clip_actions()
+    steering = np.array([v.action["steering"] for v in vehicles], dtype=np.float64)
+    speed, heading, length = np.array([(v.speed, v.heading, v.LENGTH) for v in vehicles], dtype=np.float64).reshape(-1, 3).T
+    beta = np.arctan(1 / 2 * np.tan(steering))
+    displacement = speed[:, None] * np.stack([np.cos(heading + beta), np.sin(heading + beta)], axis=1) * dt
+    turn = speed * np.sin(beta) / (length / 2) * dt
+    for vehicle, shift, rotation in zip(vehicles, displacement, turn):
+        vehicle.position += shift
+        if vehicle.impact is not None:
+            vehicle.position += vehicle.impact
+            vehicle.crashed = True
+            vehicle.impact = None
+        vehicle.heading += rotation
+        vehicle.speed += vehicle.action["acceleration"] * dt
 
 
 def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, np.ndarray, dict, dict]:
@@ -217,20 +247,27 @@ def act_roads(roads: list[FastRoad]) -> None:
 
 
 def step_roads(roads: list[FastRoad], dt: float) -> None:
-    """highway-env's ``Road.step`` for several independent roads: every vehicle moves (its own ``step``), then
+    """highway-env's ``Road.step`` for several independent roads: every vehicle moves (its own ``step``; the
+    ``BatchedDriver`` ones all at once), then
     the closest lanes of all are searched at once (``FastRoadNetwork.closest_lanes``), then collisions are
     handled road by road in highway-env's order (``_handle_collisions``)."""
     vehicles = [v for road in roads for v in road.vehicles]
     if not vehicles:
         return
     detach = not any(road.record_history for road in roads)  # a vehicle without a road skips its lane search
+    batched = []
     for vehicle in vehicles:
-        if detach:
+        if not detach:
+            vehicle.step(dt)
+        elif isinstance(vehicle, BatchedDriver):
+            vehicle.before_move(dt)
+            batched.append(vehicle)
+        else:
             road, vehicle.road = vehicle.road, None
             vehicle.step(dt)
             vehicle.road = road
-        else:
-            vehicle.step(dt)
+    if batched:
+        move(batched, dt)
     position = np.array([v.position for v in vehicles], dtype=np.float64)
     heading = np.array([v.heading for v in vehicles], dtype=np.float64)
     if detach:

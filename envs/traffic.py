@@ -18,7 +18,7 @@ from envs.scenarios import BEHAVIOURS, Scenario
 from envs.scene import FRAME_DT
 
 
-class IDMDriver(IDMVehicle, BatchedDriver):
+class IDMDriver(BatchedDriver, IDMVehicle):
     """highway-env's IDM/MOBIL driver, its steering decided in one batch with the others' (``act_batch``)."""
 
     def act(self, action=None):
@@ -53,6 +53,9 @@ class IDMDriver(IDMVehicle, BatchedDriver):
 
     def respond(self) -> None:
         """A last word on the action just set; a plain IDM driver has none."""
+
+    def before_move(self, dt: float) -> None:
+        self.timer += dt  # highway-env's IDMVehicle.step: the lane-change timer
 
 
 class YieldingVehicle(IDMDriver):
@@ -94,7 +97,7 @@ class YieldingVehicle(IDMDriver):
         return best
 
 
-class PlatoonDriver(IDMVehicle, BatchedDriver):
+class PlatoonDriver(BatchedDriver, IDMVehicle):
     """A driver of a dense platoon: keeps its lane and its own time headway; its trait is hidden from the planner.
 
     Longitudinally it follows its leader at bumper gap ``MIN_GAP_M + speed x headway`` (a linear
@@ -129,6 +132,9 @@ class PlatoonDriver(IDMVehicle, BatchedDriver):
     def act(self, action=None):
         if self.prepare():
             self.act_batch([self])
+
+    def before_move(self, dt: float) -> None:
+        self.timer += dt  # highway-env's IDMVehicle.step: the lane-change timer
 
     def prepare(self) -> bool:
         """At a lane's end, on to the next; a crashed driver decides nothing."""
