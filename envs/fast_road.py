@@ -1,18 +1,21 @@
-"""highway-env's Road with its two O(N^2) Python loops done as array operations.
+"""highway-env's Road with its per-vehicle Python loops done as array operations, for one road or many.
 
-Every tick, each IDM/MOBIL driver asks for its leader and follower on one or
-more lanes (``neighbour_vehicles``), and ``step`` tests every pair of
-vehicles for a collision. highway-env does both vehicle by vehicle in
-Python; ``FastRoad`` computes the lane coordinates of all vehicles at once
-(once per lane and tick, shared by every search) and runs the exact pair
-test only on the pairs that pass highway-env's own distance pre-check and
-that no edge normal of theirs separates (``separated``).
-Every vehicle also looks up its closest lane every tick: ``FastRoadNetwork``
-measures the lanes with plain float arithmetic and asks highway-env's own
-measure only when another lane comes within a hair of the closest. The
-rules are highway-env's (the same lane membership, the same tie-breaking,
-the same pairs in the same order), so the simulated traffic is unchanged;
-the oracle's rollouts and data collection get faster.
+Every tick, each driver asks for its leader and follower on one or more
+lanes (``neighbour_vehicles``), decides, moves, looks up its closest lane,
+and ``step`` tests every pair of vehicles (and every vehicle with every
+object) for a collision. highway-env does all of it vehicle by vehicle in
+Python. Here ``act_roads`` and ``step_roads`` do a tick of several
+independent roads at once (the oracle's rollouts of all candidates; a world
+alone is a list of one): each lane's neighbour table of every vehicle of
+every road (``neighbour_table``), the ``BatchedDriver`` families' decisions
+and bicycle-model moves as arrays (``move``), every vehicle's closest lane
+(``FastRoadNetwork.closest_lanes``: highway-env's own measure only where
+another lane comes within a hair of the closest), and the exact collision
+test only where highway-env's distance pre-check and the edge normals
+(``separated``) leave a doubt. The rules and the arithmetic are
+highway-env's (the same lane membership, tie-breaking, pairs in the same
+order, the same floating-point operations), so the simulated traffic is
+unchanged bit for bit; the oracle's rollouts and data collection get faster.
 """
 
 from __future__ import annotations
@@ -68,20 +71,34 @@ def separated(position: np.ndarray, heading: np.ndarray, half_size: np.ndarray, 
     return gap.max(axis=1) > SEPARATION_MARGIN_M
 
 
-def neighbour_table(lane, positions: np.ndarray, group: np.ndarray) -> np.ndarray:
-    """(2, N) for each of N entities at ``positions`` (N, 2): the index of the nearest other entity of its
-    ``group`` (N,; its road) on ``lane`` ahead of it (on a tie the last; -1 if none) and behind it (on a tie
-    the first): highway-env's ``Road.neighbour_vehicles`` for all of them at once, in its loop order."""
+def blocks(sizes) -> tuple[np.ndarray, np.ndarray]:
+    """For consecutive groups of ``sizes`` (R,): each one's members' indexes (R, m), padded with 0 up to the
+    largest group's m, and which entries are real (R, m)."""
+    sizes = np.asarray(sizes, dtype=np.int64)
+    width = np.arange(sizes.max(initial=0))
+    real = width[None, :] < sizes[:, None]
+    return np.where(real, (np.cumsum(sizes) - sizes)[:, None] + width[None, :], 0), real
+
+
+def neighbour_table(lane, positions: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """(2, N) for each of N entities at ``positions`` (N, 2), consecutive groups of ``sizes`` (its road's): the
+    index of the nearest other entity of its group on ``lane`` ahead of it (on a tie the last; -1 if none)
+    and behind it (on a tie the first): highway-env's ``Road.neighbour_vehicles`` for all of them at once,
+    in its loop order."""
     s, lateral = lane_coordinates(lane, positions)
     on_lane = ((np.abs(lateral) <= lane.width / 2 + ON_LANE_MARGIN_M)
                & (s >= -lane.VEHICLE_LENGTH) & (s < lane.length + lane.VEHICLE_LENGTH))
-    n = len(s)
-    other = on_lane[None, :] & (group[None, :] == group[:, None]) & ~np.eye(n, dtype=bool)  # row asks, column answers
-    ahead = other & (s[None, :] >= s[:, None])
-    behind = other & (s[None, :] < s[:, None])
-    front = n - 1 - np.argmin(np.where(ahead, s[None, :], np.inf)[:, ::-1], axis=1)
-    rear = np.argmax(np.where(behind, s[None, :], -np.inf), axis=1)
-    return np.stack([np.where(ahead.any(axis=1), front, -1), np.where(behind.any(axis=1), rear, -1)])
+    index, real = blocks(sizes)
+    s, on_lane = s[index], on_lane[index] & real  # (R, m): each group's own block
+    m = index.shape[1]
+    other = on_lane[:, None, :] & ~np.eye(m, dtype=bool)  # row asks, column answers
+    ahead = other & (s[:, None, :] >= s[:, :, None])
+    behind = other & (s[:, None, :] < s[:, :, None])
+    front = m - 1 - np.argmin(np.where(ahead, s[:, None, :], np.inf)[:, :, ::-1], axis=2)
+    rear = np.argmax(np.where(behind, s[:, None, :], -np.inf), axis=2)
+    front = np.where(ahead.any(axis=2), np.take_along_axis(index, front, axis=1), -1)
+    rear = np.where(behind.any(axis=2), np.take_along_axis(index, rear, axis=1), -1)
+    return np.stack([front[real], rear[real]])
 
 
 def lane_distances(lane, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
@@ -155,12 +172,12 @@ class FastRoad(Road):
         lane = self.network.get_lane(lane_index)
         if self.neighbour_vehicles_connected_lanes or not isinstance(lane, VECTORISED_LANES):
             return super().neighbour_vehicles(vehicle, lane_index)
-        entities, positions, group, index, tables = self._snapshot or snapshot([self])
+        entities, positions, sizes, index, tables = self._snapshot or snapshot([self])
         if id(vehicle) not in index:  # not on the road: highway-env's own search
             return super().neighbour_vehicles(vehicle, lane_index)
         if id(lane) not in tables:
             tables[id(lane)] = [[entities[k] if k >= 0 else None for k in row]
-                                for row in neighbour_table(lane, positions, group).tolist()]
+                                for row in neighbour_table(lane, positions, sizes).tolist()]
         fronts, rears = tables[id(lane)]
         return fronts[index[id(vehicle)]], rears[index[id(vehicle)]]
 
@@ -214,14 +231,13 @@ def move(vehicles: list, dt: float) -> None:
 
 
 def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, np.ndarray, dict, dict]:
-    """What a neighbour search on these roads considers: their vehicles and objects (no landmarks), the
-    positions (N, 2), each one's road (N,), each one's index by ``id``, and a cache of each lane's (fronts,
-    rears) of them all (``neighbour_table``, by the lane's ``id``)."""
-    entities = [v for road in roads for v in road.vehicles + road.objects if not isinstance(v, Landmark)]
-    group = np.array([r for r, road in enumerate(roads) for v in road.vehicles + road.objects
-                      if not isinstance(v, Landmark)], dtype=np.int64)
+    """What a neighbour search on these roads considers: their vehicles and objects (no landmarks), road by
+    road, the positions (N, 2), how many each road has (R,), each one's index by ``id``, and a cache of each
+    lane's (fronts, rears) of them all (``neighbour_table``, by the lane's ``id``)."""
+    per_road = [[v for v in road.vehicles + road.objects if not isinstance(v, Landmark)] for road in roads]
+    entities = [v for group in per_road for v in group]
     positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
-    return entities, positions, group, {id(v): i for i, v in enumerate(entities)}, {}
+    return entities, positions, np.array([len(g) for g in per_road]), {id(v): i for i, v in enumerate(entities)}, {}
 
 
 def act_roads(roads: list[FastRoad]) -> None:
@@ -272,39 +288,34 @@ def step_roads(roads: list[FastRoad], dt: float) -> None:
     heading = np.array([v.heading for v in vehicles], dtype=np.float64)
     if detach:
         _update_lanes(roads, vehicles, position, heading)
-    _handle_collisions(roads, vehicles, position, heading, dt)
+    _handle_collisions(roads, dt)
 
 
-def _handle_collisions(roads: list[FastRoad], vehicles: list, position: np.ndarray, heading: np.ndarray,
-                       dt: float) -> None:
+def _handle_collisions(roads: list[FastRoad], dt: float) -> None:
     """highway-env's collision loop of each road (every pair of vehicles, then every vehicle with every object),
     the exact test skipped where its distance pre-check (with a hair of margin) or ``separated`` rules it out."""
-    n = len(vehicles)
-    bodies = vehicles + [o for road in roads for o in road.objects]
-    road_of = np.concatenate([np.repeat(np.arange(len(roads)), [len(road.vehicles) for road in roads]),
-                              np.repeat(np.arange(len(roads)), [len(road.objects) for road in roads])])
-    if len(bodies) > n:
-        position = np.concatenate([position, np.array([o.position for o in bodies[n:]], dtype=np.float64)])
-        heading = np.concatenate([heading, np.array([o.heading for o in bodies[n:]], dtype=np.float64)])
-    speed = np.array([b.speed for b in bodies], dtype=np.float64)
-    diagonal = np.array([b.diagonal for b in bodies], dtype=np.float64)
-    half_size = np.array([[b.LENGTH, b.WIDTH] for b in bodies], dtype=np.float64) / 2
-    reach = diagonal[:n] / 2 + speed[:n] * dt + PRECHECK_MARGIN_M  # highway-env's pre-check, seen from a vehicle
-    delta = position[None] - position[:n, None]
-    near = (np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2) <= reach[:, None] + diagonal[None] / 2) & (
-        road_of[:n, None] == road_of[None])
-    near[:, :n] = np.triu(near[:, :n], k=1)
-    i, j = np.nonzero(near)
-    keep = ~separated(position, heading, half_size, speed[:, None] * np.stack(
+    per_road = [road.vehicles + road.objects for road in roads]
+    bodies = [b for group in per_road for b in group]
+    index, real = blocks([len(group) for group in per_road])
+    position = np.array([b.position for b in bodies], dtype=np.float64).reshape(-1, 2)
+    heading, speed, diagonal, length, width = np.array(
+        [(b.heading, b.speed, b.diagonal, b.LENGTH, b.WIDTH) for b in bodies], dtype=np.float64).reshape(-1, 5).T
+    column = np.arange(index.shape[1])
+    vehicle = column[None, :] < np.array([len(road.vehicles) for road in roads])[:, None]  # (R, m)
+    reach = diagonal[index] / 2 + speed[index] * dt + PRECHECK_MARGIN_M  # highway-env's pre-check, per vehicle
+    delta = position[index][:, None] - position[index][:, :, None]  # (R, m, m, 2): row body to column body
+    near = (np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2) <= reach[:, :, None] + diagonal[index][:, None] / 2)
+    near &= vehicle[:, :, None] & real[:, None, :] & (~vehicle[:, None, :] | (column[:, None] < column)[None])
+    r, a, b = np.nonzero(near)  # road by road, each row's columns in order: highway-env's loop order
+    i, j = index[r, a], index[r, b]
+    keep = ~separated(position, heading, np.stack([length, width], axis=1) / 2, speed[:, None] * np.stack(
         [np.cos(heading), np.sin(heading)], axis=1) * dt, i, j)
-    i, j = i[keep], j[keep]
-    bounds = np.searchsorted(road_of[i], np.arange(len(roads) + 1))
+    r, i, j, pair = r[keep], i[keep], j[keep], vehicle[r[keep], b[keep]]
+    bounds = np.searchsorted(r, np.arange(len(roads) + 1))
     for start, end in zip(bounds[:-1], bounds[1:]):  # road by road: its vehicle pairs, then its objects
-        pair = j[start:end] < n
-        for a, b in zip(i[start:end][pair], j[start:end][pair]):
-            bodies[a].handle_collisions(bodies[b], dt)
-        for a, b in zip(i[start:end][~pair], j[start:end][~pair]):
-            bodies[a].handle_collisions(bodies[b], dt)
+        for among in (pair[start:end], ~pair[start:end]):
+            for x, y in zip(i[start:end][among], j[start:end][among]):
+                bodies[x].handle_collisions(bodies[y], dt)
 
 
 def _update_lanes(roads: list[FastRoad], vehicles: list, position: np.ndarray, heading: np.ndarray) -> None:
