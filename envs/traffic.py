@@ -38,13 +38,15 @@ class IDMDriver(BatchedDriver, IDMVehicle):
     def act_batch(drivers: list[IDMDriver]) -> None:
         """highway-env's ``IDMVehicle.act`` after the lane decision: the lane-centre steering as arrays, the IDM
         acceleration behind the leader on the driver's lane (and on its target lane while it changes)."""
-        steering = lane_steering(drivers, {})
-        acc = np.empty(len(drivers))
-        for i, driver in enumerate(drivers):
-            acc[i] = driver.acceleration(driver, *driver.road.neighbour_vehicles(driver, driver.lane_index))
-            if driver.lane_index != driver.target_lane_index:
-                acc[i] = min(acc[i], driver.acceleration(
-                    driver, *driver.road.neighbour_vehicles(driver, driver.target_lane_index)))
+        coordinates: dict = {}
+        steering = lane_steering(drivers, coordinates)
+        acc = idm_acceleration(drivers, [d.road.neighbour_vehicles(d, d.lane_index)[0] for d in drivers], coordinates)
+        changing = [i for i, d in enumerate(drivers) if d.lane_index != d.target_lane_index]
+        if changing:  # also behind the leader on the target lane
+            among = [drivers[i] for i in changing]
+            target = idm_acceleration(among, [d.road.neighbour_vehicles(d, d.target_lane_index)[0] for d in among],
+                                      coordinates)
+            acc[changing] = np.where(target < acc[changing], target, acc[changing])  # Python's min, ties included
         acc = np.clip(acc, -np.array([d.ACC_MAX for d in drivers], dtype=np.float64),
                       np.array([d.ACC_MAX for d in drivers], dtype=np.float64))
         for driver, steer, a in zip(drivers, steering, acc):
@@ -218,6 +220,42 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
             Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
 
 
+def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: dict) -> np.ndarray:
+    """highway-env's ``IDMVehicle.acceleration(driver, front)`` of each driver behind its leader (None: a free
+    road), as arrays with each driver's own parameters. The distances are highway-env's lane coordinates (kept
+    in ``coordinates`` by lane and vehicle ``id``), the relative speeds its per-driver dot products."""
+    def on(lane, vehicle) -> float:
+        key = id(lane), id(vehicle)
+        if key not in coordinates:
+            coordinates[key] = lane.local_coordinates(vehicle.position)
+        return coordinates[key][0]
+
+    speed, heading, target, comfort_max, comfort_min, delta, gap_wanted, time_wanted = np.array(
+        [(d.speed, d.heading, d.target_speed, d.COMFORT_ACC_MAX, d.COMFORT_ACC_MIN, d.DELTA, d.DISTANCE_WANTED,
+          d.TIME_WANTED) for d in drivers], dtype=np.float64).reshape(-1, 8).T
+    limit = np.array([np.nan if d.lane.speed_limit is None else d.lane.speed_limit for d in drivers], dtype=np.float64)
+    target = np.where(np.isnan(limit), target, np.clip(target, 0, limit))
+    acc = comfort_max * (1 - np.power(np.where(0 > speed, 0, speed) / np.abs(_not_zero(target)), delta))
+    led = [i for i, front in enumerate(fronts) if front is not None]
+    if led:
+        leaders = [fronts[i] for i in led]
+        distance = np.array([on(drivers[i].lane, f) - on(drivers[i].lane, drivers[i]) for i, f in zip(led, leaders)])
+        direction = np.stack([np.cos(heading[led]), np.sin(heading[led])], axis=1)  # Vehicle.direction
+        leader_speed, leader_heading = np.array([(f.speed, f.heading) for f in leaders], dtype=np.float64).reshape(-1, 2).T
+        closing = speed[led][:, None] * direction - leader_speed[:, None] * np.stack(
+            [np.cos(leader_heading), np.sin(leader_heading)], axis=1)  # the velocities' difference
+        dv = np.array([np.dot(c, u) for c, u in zip(closing, direction)])  # highway-env's own dot products
+        wanted = gap_wanted[led] + speed[led] * time_wanted[led] + speed[led] * dv / (
+            2 * np.sqrt(-comfort_max[led] * comfort_min[led]))  # IDMVehicle.desired_gap
+        acc[led] -= comfort_max[led] * np.power(wanted / _not_zero(distance), 2)
+    return acc
+
+
+def _not_zero(x: np.ndarray) -> np.ndarray:
+    """highway-env's ``utils.not_zero`` for arrays: values within 0.01 of zero become +-0.01."""
+    return np.where(np.abs(x) > 1e-2, x, np.where(x >= 0, 1e-2, -1e-2))
+
+
 def lane_steering(drivers: list, coordinates: dict) -> np.ndarray:
     """highway-env's ``ControlledVehicle.steering_control`` towards each driver's target lane, as arrays: the
     lateral offset and the lane's heading ``TAU_PURSUIT`` ahead -> a lateral speed -> a heading -> a heading
@@ -236,7 +274,7 @@ def lane_steering(drivers: list, coordinates: dict) -> np.ndarray:
     heading = np.array([d.heading for d in drivers], dtype=np.float64)
     length, kp_lateral, kp_heading, max_angle = np.array(
         [(d.LENGTH, d.KP_LATERAL, d.KP_HEADING, d.MAX_STEERING_ANGLE) for d in drivers], dtype=np.float64).reshape(-1, 4).T
-    speed = np.where(np.abs(speed) > 1e-2, speed, np.where(speed >= 0, 1e-2, -1e-2))  # utils.not_zero
+    speed = _not_zero(speed)
     heading_command = np.arcsin(np.clip(-kp_lateral * lateral / speed, -1, 1))
     heading_ref = future_heading + np.clip(heading_command, -np.pi / 4, np.pi / 4)
     heading_rate = kp_heading * (((heading_ref - heading) + np.pi) % (2 * np.pi) - np.pi)  # utils.wrap_to_pi

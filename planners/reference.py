@@ -68,7 +68,8 @@ class OracleResponses(Predictor):
 
 def rollout(world: World, scene: Scene, plans: np.ndarray, times: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """The true positions (K, N, 25, 2) of the Scene's agents ``targets`` (N,), relative to its origin, while
-    the ego follows each plan (K, P, 2; relative to the origin, at ``times`` (P,) s) in a copy of ``world``.
+    the ego follows each plan (K, P, 2; relative to the origin, at ``times`` (P,) s) in a copy of ``world``
+    (the K copies stepped together, ``step_frames``: each ends as it would alone).
 
     A vehicle that leaves the simulated window continues its last frame's motion (constant velocity from
     the start if it was never seen).
