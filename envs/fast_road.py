@@ -216,7 +216,8 @@ def move(vehicles: list, dt: float) -> None:
     for vehicle in vehicles:
         vehicle.clip_actions()
     steering = np.array([v.action["steering"] for v in vehicles], dtype=np.float64)
-    speed, heading, length = np.array([(v.speed, v.heading, v.LENGTH) for v in vehicles], dtype=np.float64).reshape(-1, 3).T
+    speed, heading, length = np.array([(v.speed, v.heading, v.LENGTH) for v in vehicles],
+                                      dtype=np.float64).reshape(-1, 3).T
     beta = np.arctan(1 / 2 * np.tan(steering))
     displacement = speed[:, None] * np.stack([np.cos(heading + beta), np.sin(heading + beta)], axis=1) * dt
     turn = speed * np.sin(beta) / (length / 2) * dt

@@ -19,7 +19,7 @@ from envs.scene import FRAME_DT
 
 
 class IDMDriver(BatchedDriver, IDMVehicle):
-    """highway-env's IDM/MOBIL driver, its steering decided in one batch with the others' (``act_batch``)."""
+    """highway-env's IDM/MOBIL driver, its steering and acceleration decided in one batch with the others'."""
 
     def act(self, action=None):
         if self.prepare():
@@ -153,13 +153,6 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
         The tuning constants are read from each driver's class (the spawner varies only headway and speed)."""
         n = len(drivers)
         coordinates: dict = {}
-
-        def on(lane, vehicle) -> tuple[float, float]:
-            key = id(lane), id(vehicle)
-            if key not in coordinates:
-                coordinates[key] = lane.local_coordinates(vehicle.position)
-            return coordinates[key]
-
         steering = lane_steering(drivers, coordinates)
         front_distance = np.full(n, np.inf)
         fronts, egos, ego_of = [], {}, []
@@ -167,7 +160,8 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
             front, _ = driver.road.neighbour_vehicles(driver, driver.lane_index)
             fronts.append(driver if front is None else front)  # itself as a stand-in leader at distance inf
             if front is not None:  # Vehicle.lane_distance_to
-                front_distance[i] = on(driver.lane, front)[0] - on(driver.lane, driver)[0]
+                front_distance[i] = (on_lane(coordinates, driver.lane, front)[0]
+                                     - on_lane(coordinates, driver.lane, driver)[0])
             if id(driver.road) not in egos:
                 egos[id(driver.road)] = next((v for v in driver.road.vehicles if v.citsim_id == EGO_ID), None)
             ego_of.append(egos[id(driver.road)])
@@ -210,7 +204,8 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
         if yielding.any():
             ego_distance = np.full(n, np.inf)
             for i in np.flatnonzero(yielding):
-                ego_distance[i] = on(drivers[i].lane, ego_of[i])[0] - on(drivers[i].lane, drivers[i])[0]
+                ego_distance[i] = (on_lane(coordinates, drivers[i].lane, ego_of[i])[0]
+                                   - on_lane(coordinates, drivers[i].lane, drivers[i])[0])
             behind_ego = following(ego_distance, ego_of)
             floor = -constant("MAX_YIELD_DECEL")
             behind_ego = np.where(floor > behind_ego, floor, behind_ego)  # Python's max(..., floor)
@@ -223,25 +218,22 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
 def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: dict) -> np.ndarray:
     """highway-env's ``IDMVehicle.acceleration(driver, front)`` of each driver behind its leader (None: a free
     road), as arrays with each driver's own parameters. The distances are highway-env's lane coordinates (kept
-    in ``coordinates`` by lane and vehicle ``id``), the relative speeds its per-driver dot products."""
-    def on(lane, vehicle) -> float:
-        key = id(lane), id(vehicle)
-        if key not in coordinates:
-            coordinates[key] = lane.local_coordinates(vehicle.position)
-        return coordinates[key][0]
-
+    in ``coordinates``, ``on_lane``), the relative speeds its per-driver dot products."""
     speed, heading, target, comfort_max, comfort_min, delta, gap_wanted, time_wanted = np.array(
         [(d.speed, d.heading, d.target_speed, d.COMFORT_ACC_MAX, d.COMFORT_ACC_MIN, d.DELTA, d.DISTANCE_WANTED,
           d.TIME_WANTED) for d in drivers], dtype=np.float64).reshape(-1, 8).T
-    limit = np.array([np.nan if d.lane.speed_limit is None else d.lane.speed_limit for d in drivers], dtype=np.float64)
+    limit = np.array([np.nan if d.lane.speed_limit is None else d.lane.speed_limit for d in drivers],
+                     dtype=np.float64)
     target = np.where(np.isnan(limit), target, np.clip(target, 0, limit))
     acc = comfort_max * (1 - np.power(np.where(0 > speed, 0, speed) / np.abs(_not_zero(target)), delta))
     led = [i for i, front in enumerate(fronts) if front is not None]
     if led:
         leaders = [fronts[i] for i in led]
-        distance = np.array([on(drivers[i].lane, f) - on(drivers[i].lane, drivers[i]) for i, f in zip(led, leaders)])
+        distance = np.array([on_lane(coordinates, drivers[i].lane, f)[0]
+                             - on_lane(coordinates, drivers[i].lane, drivers[i])[0] for i, f in zip(led, leaders)])
         direction = np.stack([np.cos(heading[led]), np.sin(heading[led])], axis=1)  # Vehicle.direction
-        leader_speed, leader_heading = np.array([(f.speed, f.heading) for f in leaders], dtype=np.float64).reshape(-1, 2).T
+        leader_speed, leader_heading = np.array([(f.speed, f.heading) for f in leaders],
+                                                dtype=np.float64).reshape(-1, 2).T
         closing = speed[led][:, None] * direction - leader_speed[:, None] * np.stack(
             [np.cos(leader_heading), np.sin(leader_heading)], axis=1)  # the velocities' difference
         dv = np.array([np.dot(c, u) for c, u in zip(closing, direction)])  # highway-env's own dot products
@@ -249,6 +241,15 @@ def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: dict)
             2 * np.sqrt(-comfort_max[led] * comfort_min[led]))  # IDMVehicle.desired_gap
         acc[led] -= comfort_max[led] * np.power(wanted / _not_zero(distance), 2)
     return acc
+
+
+def on_lane(coordinates: dict, lane, vehicle) -> tuple[float, float]:
+    """highway-env's ``lane.local_coordinates(vehicle.position)``, made once per lane and vehicle in a tick
+    (``coordinates``, by their ``id``s)."""
+    key = id(lane), id(vehicle)
+    if key not in coordinates:
+        coordinates[key] = lane.local_coordinates(vehicle.position)
+    return coordinates[key]
 
 
 def _not_zero(x: np.ndarray) -> np.ndarray:
@@ -259,21 +260,17 @@ def _not_zero(x: np.ndarray) -> np.ndarray:
 def lane_steering(drivers: list, coordinates: dict) -> np.ndarray:
     """highway-env's ``ControlledVehicle.steering_control`` towards each driver's target lane, as arrays: the
     lateral offset and the lane's heading ``TAU_PURSUIT`` ahead -> a lateral speed -> a heading -> a heading
-    rate -> a steering angle. Lane coordinates are highway-env's own (kept in ``coordinates`` by lane and
-    vehicle ``id``)."""
+    rate -> a steering angle. Lane coordinates are highway-env's own (``on_lane``)."""
     n = len(drivers)
     lateral, future_heading = np.empty(n), np.empty(n)
     for i, driver in enumerate(drivers):
         lane = driver.road.network.get_lane(driver.target_lane_index)
-        key = id(lane), id(driver)
-        if key not in coordinates:
-            coordinates[key] = lane.local_coordinates(driver.position)
-        longitudinal, lateral[i] = coordinates[key]
+        longitudinal, lateral[i] = on_lane(coordinates, lane, driver)
         future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
     speed = np.array([d.speed for d in drivers], dtype=np.float64)
     heading = np.array([d.heading for d in drivers], dtype=np.float64)
-    length, kp_lateral, kp_heading, max_angle = np.array(
-        [(d.LENGTH, d.KP_LATERAL, d.KP_HEADING, d.MAX_STEERING_ANGLE) for d in drivers], dtype=np.float64).reshape(-1, 4).T
+    length, kp_lateral, kp_heading, max_angle = np.array([(d.LENGTH, d.KP_LATERAL, d.KP_HEADING, d.MAX_STEERING_ANGLE)
+                                                          for d in drivers], dtype=np.float64).reshape(-1, 4).T
     speed = _not_zero(speed)
     heading_command = np.arcsin(np.clip(-kp_lateral * lateral / speed, -1, 1))
     heading_ref = future_heading + np.clip(heading_command, -np.pi / 4, np.pi / 4)
