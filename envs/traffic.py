@@ -8,6 +8,7 @@ ones enter at its edges where a lane has room, keeping the density.
 from __future__ import annotations
 
 import numpy as np
+from highway_env import utils
 from highway_env.vehicle.behavior import AggressiveVehicle, DefensiveVehicle, IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -58,6 +59,77 @@ class IDMDriver(BatchedDriver, IDMVehicle):
 
     def before_move(self, dt: float) -> None:
         self.timer += dt  # highway-env's IDMVehicle.step: the lane-change timer
+
+
+class LinearDriver(BatchedDriver):
+    """highway-env's linear drivers (``LinearVehicle``: aggressive, defensive), their features computed in one
+    batch with the others'; the products with each driver's own parameters stay its own dot products."""
+
+    def act(self, action=None):
+        if self.prepare():
+            self.act_batch([self])
+
+    def prepare(self) -> bool:
+        """``LinearVehicle.act`` up to its decision: regression data (if collecting), follow the road, MOBIL."""
+        if self.collecting_data:
+            self.collect_data()
+        return IDMDriver.prepare(self)
+
+    def before_move(self, dt: float) -> None:
+        self.timer += dt  # highway-env's IDMVehicle.step: the lane-change timer
+
+    @staticmethod
+    def act_batch(drivers: list) -> None:
+        """``IDMVehicle.act`` with ``LinearVehicle``'s steering and acceleration: their features as arrays."""
+        n, coordinates = len(drivers), {}
+        lateral, future_heading, squared = np.empty(n), np.empty(n), np.empty(n)
+        for i, driver in enumerate(drivers):
+            lane = driver.road.network.get_lane(driver.target_lane_index)
+            longitudinal, lateral[i] = on_lane(coordinates, lane, driver)
+            future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
+            squared[i] = utils.not_zero(driver.speed) ** 2  # a scalar power: it rounds as C's pow, not as x * x
+        speed, heading, length, max_angle, acc_max = np.array(
+            [(d.speed, d.heading, d.LENGTH, d.MAX_STEERING_ANGLE, d.ACC_MAX) for d in drivers],
+            dtype=np.float64).reshape(-1, 5).T
+        features = np.stack([(((future_heading - heading) + np.pi) % (2 * np.pi) - np.pi) * length / _not_zero(speed),
+                             -lateral * length / squared], axis=1)  # LinearVehicle.steering_features
+        steering = np.clip([float(np.dot(np.array(d.STEERING_PARAMETERS), f)) for d, f in zip(drivers, features)],
+                           -max_angle, max_angle)
+        acc = _linear_acceleration(drivers, [d.road.neighbour_vehicles(d, d.lane_index)[0] for d in drivers],
+                                   coordinates)
+        changing = [i for i, d in enumerate(drivers) if d.lane_index != d.target_lane_index]
+        if changing:  # also behind the leader on the target lane
+            among = [drivers[i] for i in changing]
+            target = _linear_acceleration(
+                among, [d.road.neighbour_vehicles(d, d.target_lane_index)[0] for d in among], coordinates)
+            acc[changing] = np.where(target < acc[changing], target, acc[changing])  # Python's min, ties included
+        acc = np.clip(acc, -acc_max, acc_max)
+        for driver, steer, a in zip(drivers, steering, acc):
+            Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
+
+
+def _linear_acceleration(drivers: list, fronts: list, coordinates: dict) -> np.ndarray:
+    """``LinearVehicle.acceleration(driver, front)`` of each driver: its features (speed to the desired one,
+    closing on the leader, gap below the safe one) as arrays, dotted with its own parameters."""
+    speed, target, gap_wanted, time_wanted = np.array([(d.speed, d.target_speed, d.DISTANCE_WANTED, d.TIME_WANTED)
+                                                       for d in drivers], dtype=np.float64).reshape(-1, 4).T
+    safe = gap_wanted + np.maximum(speed, 0) * time_wanted
+    closing, short = np.zeros(len(drivers)), np.zeros(len(drivers))  # no leader: neither term
+    for i, (driver, front) in enumerate(zip(drivers, fronts)):
+        if front is not None:
+            closing[i] = front.speed - driver.speed
+            distance = on_lane(coordinates, driver.lane, front)[0] - on_lane(coordinates, driver.lane, driver)[0]
+            short[i] = distance - safe[i]
+    features = np.stack([target - speed, np.where(closing < 0, closing, 0.0), np.where(short < 0, short, 0.0)], axis=1)
+    return np.array([float(np.dot(d.ACCELERATION_PARAMETERS, f)) for d, f in zip(drivers, features)])
+
+
+class AggressiveDriver(LinearDriver, AggressiveVehicle):
+    """highway-env's aggressive linear driver, deciding in batches."""
+
+
+class DefensiveDriver(LinearDriver, DefensiveVehicle):
+    """highway-env's defensive linear driver, deciding in batches."""
 
 
 class YieldingVehicle(IDMDriver):
@@ -293,8 +365,8 @@ class IgnoringDriver(PlatoonDriver):
 
 BEHAVIOUR_CLASSES = {
     "idm": IDMDriver,
-    "aggressive": AggressiveVehicle,
-    "defensive": DefensiveVehicle,
+    "aggressive": AggressiveDriver,
+    "defensive": DefensiveDriver,
     "yielding": YieldingVehicle,
     "courteous": CourteousDriver,
     "closing": ClosingDriver,
