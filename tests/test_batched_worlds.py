@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from envs.episode import Episode
+from envs.fast_road import BatchedDriver
 from envs.plan import PLAN_TIMES, Plan
 from envs.scenarios import builtin
-from envs.traffic import PlatoonDriver
 from envs.world import step_frames
 from planners.reference import rollout
 
@@ -43,21 +43,27 @@ def test_worlds_stepped_together_end_as_each_stepped_alone(name, seed):
     assert len({a.vehicle_states()[1].tobytes() for a in together}) == 4  # the candidates did differ
 
 
-def test_platoon_drivers_decide_together_as_each_alone():
-    world = started("merge_interactive", 0, 4.0)
+@pytest.mark.parametrize("name", ["merge_interactive", "merge"])  # platoon drivers; IDM, yielding and linear ones
+def test_drivers_decide_together_as_each_alone(name):
+    world = started(name, 0, 4.0)
     copies = [world.clone() for _ in range(3)]
     for branch, plan in zip(copies, candidate_plans(world)[1:]):  # the lane change makes drivers respond
         branch.ego.follow(Plan(plan, PLAN_TIMES))
         for _ in range(5):
             branch.step_frame()
     alone = [branch.clone() for branch in copies]
-    drivers = [v for branch in copies for v in branch.road.vehicles if isinstance(v, PlatoonDriver)]
-    PlatoonDriver.act_batch([d for d in drivers if d.prepare()])
-    solo = [v for branch in alone for v in branch.road.vehicles if isinstance(v, PlatoonDriver)]
+    batches: dict = {}
+    for driver in (v for branch in copies for v in branch.road.vehicles if isinstance(v, BatchedDriver)):
+        if driver.prepare():  # in the roads' order, as act_roads does
+            batches.setdefault(type(driver).act_batch, []).append(driver)
+    for act_batch, drivers in batches.items():
+        act_batch(drivers)
+    solo = [v for branch in alone for v in branch.road.vehicles if isinstance(v, BatchedDriver)]
     for driver in solo:
         driver.act()
-    assert [d.action for d in drivers] == [d.action for d in solo]
-    assert len({d.action["acceleration"] for d in drivers}) > 3
+    together = [v for branch in copies for v in branch.road.vehicles if isinstance(v, BatchedDriver)]
+    assert [d.action for d in together] == [d.action for d in solo]
+    assert len({d.action["acceleration"] for d in together}) > 3
 
 
 # Each candidate's sums of every target's rolled-out x and y over the 25 frames, made by the oracle before its
