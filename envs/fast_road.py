@@ -1,31 +1,34 @@
-"""highway-env's Road with its two O(N^2) Python loops done as array operations.
+"""highway-env's Road with its per-vehicle Python loops done as array operations, for one road or many.
 
-Every tick, each IDM/MOBIL driver asks for its leader and follower on one or
-more lanes (``neighbour_vehicles``), and ``step`` tests every pair of
-vehicles for a collision. highway-env does both vehicle by vehicle in
-Python; ``FastRoad`` computes the lane coordinates of all vehicles at once
-(once per lane and tick, shared by every search) and runs the exact pair
-test only on the pairs that pass highway-env's own distance pre-check and
-that no edge normal of theirs separates (``separated``).
-Every vehicle also looks up its closest lane every tick: ``FastRoadNetwork``
-measures the lanes with plain float arithmetic and asks highway-env's own
-measure only when another lane comes within a hair of the closest. The
-rules are highway-env's (the same lane membership, the same tie-breaking,
-the same pairs in the same order), so the simulated traffic is unchanged;
-the oracle's rollouts and data collection get faster.
+Every tick, each driver asks for its leader and follower on one or more
+lanes (``neighbour_vehicles``), decides, moves, looks up its closest lane,
+and ``step`` tests every pair of vehicles (and every vehicle with every
+object) for a collision. highway-env does all of it vehicle by vehicle in
+Python. Here ``act_roads`` and ``step_roads`` do a tick of several
+independent roads at once (the oracle's rollouts of all candidates; a world
+alone is a list of one): each lane's neighbour table of every vehicle of
+every road (``neighbour_table``), the ``BatchedDriver`` families' decisions
+and bicycle-model moves as arrays (``move``), every vehicle's closest lane
+(``FastRoadNetwork.closest_lanes``: highway-env's own measure only where
+another lane comes within a hair of the closest), and the exact collision
+test only where highway-env's distance pre-check and the edge normals
+(``separated``) leave a doubt. The rules and the arithmetic are
+highway-env's (the same lane membership, tie-breaking, pairs in the same
+order, the same floating-point operations), so the simulated traffic is
+unchanged bit for bit; the oracle's rollouts and data collection get faster.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from highway_env.road.lane import CircularLane, SineLane, StraightLane
 from highway_env.road.road import Road, RoadNetwork
+from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark
 
 ON_LANE_MARGIN_M = 1.0  # highway-env's margin for "on the lane" in its neighbour search
 SEPARATION_MARGIN_M = 1e-6  # far above the rounding of a projection, so only sure gaps skip the exact test
+PRECHECK_MARGIN_M = 1e-6  # added to highway-env's collision distance pre-check: only sure misses skip the exact test
 SHORTLIST_MARGIN = 1e-6  # lanes this close to the closest are measured again by highway-env's own code
 
 
@@ -68,40 +71,54 @@ def separated(position: np.ndarray, heading: np.ndarray, half_size: np.ndarray, 
     return gap.max(axis=1) > SEPARATION_MARGIN_M
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+def blocks(sizes) -> tuple[np.ndarray, np.ndarray]:
+    """For consecutive groups of ``sizes`` (R,): each one's members' indexes (R, m), padded with 0 up to the
+    largest group's m, and which entries are real (R, m)."""
+    sizes = np.asarray(sizes, dtype=np.int64)
+    width = np.arange(sizes.max(initial=0))
+    real = width[None, :] < sizes[:, None]
+    return np.where(real, (np.cumsum(sizes) - sizes)[:, None] + width[None, :], 0), real
 
 
-def _lane_measure(lane):
-    """``lane.distance_with_heading`` (a pose -> float) in plain float arithmetic, to within rounding."""
-    length = float(lane.length)
-    if isinstance(lane, StraightLane):
-        (sx, sy), (ux, uy), (lx, ly) = (map(float, v) for v in (lane.start, lane.direction, lane.direction_lateral))
-        heading = float(lane.heading)
-        amplitude, pulsation, phase = ((float(lane.amplitude), float(lane.pulsation), float(lane.phase))
-                                       if isinstance(lane, SineLane) else (0.0, 0.0, 0.0))
+def neighbour_table(lane, positions: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """(2, N) for each of N entities at ``positions`` (N, 2), consecutive groups of ``sizes`` (its road's): the
+    index of the nearest other entity of its group on ``lane`` ahead of it (on a tie the last; -1 if none)
+    and behind it (on a tie the first): highway-env's ``Road.neighbour_vehicles`` for all of them at once,
+    in its loop order."""
+    s, lateral = lane_coordinates(lane, positions)
+    on_lane = ((np.abs(lateral) <= lane.width / 2 + ON_LANE_MARGIN_M)
+               & (s >= -lane.VEHICLE_LENGTH) & (s < lane.length + lane.VEHICLE_LENGTH))
+    index, real = blocks(sizes)
+    s, on_lane = s[index], on_lane[index] & real  # (R, m): each group's own block
+    m = index.shape[1]
+    other = on_lane[:, None, :] & ~np.eye(m, dtype=bool)  # row asks, column answers
+    ahead = other & (s[:, None, :] >= s[:, :, None])
+    behind = other & (s[:, None, :] < s[:, :, None])
+    front = m - 1 - np.argmin(np.where(ahead, s[:, None, :], np.inf)[:, :, ::-1], axis=2)
+    rear = np.argmax(np.where(behind, s[:, None, :], -np.inf), axis=2)
+    front = np.where(ahead.any(axis=2), np.take_along_axis(index, front, axis=1), -1)
+    rear = np.where(behind.any(axis=2), np.take_along_axis(index, rear, axis=1), -1)
+    return np.stack([front[real], rear[real]])
 
-        def measure(x: float, y: float, h: float) -> float:
-            s, r = (x - sx) * ux + (y - sy) * uy, (x - sx) * lx + (y - sy) * ly
-            r -= amplitude * math.sin(pulsation * s + phase)
-            along = heading + math.atan(amplitude * pulsation * math.cos(pulsation * s + phase))
-            return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(_wrap(h - along))
+
+def lane_distances(lane, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+    """``lane.distance_with_heading`` (highway-env's closest-lane measure) of N poses at once, to within rounding:
+    positions (N, 2), headings (N,)."""
+    s, lateral = lane_coordinates(lane, positions)
+    if isinstance(lane, SineLane):
+        along = lane.heading + np.arctan(lane.amplitude * lane.pulsation * np.cos(lane.pulsation * s + lane.phase))
+    elif isinstance(lane, StraightLane):
+        along = lane.heading
     else:
-        (cx, cy), radius = map(float, lane.center), float(lane.radius)
-        start, turn = float(lane.start_phase), float(lane.direction)
-
-        def measure(x: float, y: float, h: float) -> float:
-            phi = start + _wrap(math.atan2(y - cy, x - cx) - start)
-            s, r = turn * (phi - start) * radius, turn * (radius - math.hypot(x - cx, y - cy))
-            along = turn * s / radius + start + math.pi / 2 * turn
-            return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(_wrap(h - along))
-    return measure
+        along = lane.direction * s / lane.radius + lane.start_phase + np.pi / 2 * lane.direction
+    angle = (headings - along + np.pi) % (2 * np.pi) - np.pi
+    return np.abs(lateral) + np.maximum(s - lane.length, 0.0) + np.maximum(-s, 0.0) + np.abs(angle)
 
 
 class FastRoadNetwork(RoadNetwork):
     """A ``RoadNetwork`` whose closest-lane search measures the lanes in plain float arithmetic."""
 
-    _lanes = None  # (lane indexes in highway-env's search order, lanes, measures), made at the first search
+    _lanes = None  # (lane indexes in highway-env's search order, lanes, whether all are VECTORISED_LANES)
 
     @classmethod
     def sharing(cls, network: RoadNetwork) -> FastRoadNetwork:
@@ -111,23 +128,29 @@ class FastRoadNetwork(RoadNetwork):
         return fast
 
     def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None):
+        if heading is None:
+            return super().get_closest_lane_index(position, heading)
+        return self.closest_lanes(np.asarray(position, dtype=np.float64)[None], np.array([heading], np.float64))[0]
+
+    def closest_lanes(self, positions: np.ndarray, headings: np.ndarray) -> list:
+        """highway-env's ``get_closest_lane_index`` for N poses, positions (N, 2) and headings (N,): every lane
+        measured at once (``lane_distances``); where another lane comes within a hair of the closest, highway-env's
+        own measure decides, with its tie-breaking (the first closest)."""
         if self._lanes is None:
             indexes = [(a, b, i) for a, to in self.graph.items() for b, lanes in to.items() for i in range(len(lanes))]
             lanes = [self.get_lane(index) for index in indexes]
-            measures = [_lane_measure(lane) for lane in lanes] if all(
-                isinstance(lane, VECTORISED_LANES) for lane in lanes) else None
-            self._lanes = indexes, lanes, measures
-        indexes, lanes, measures = self._lanes
-        if heading is None or measures is None:
-            return super().get_closest_lane_index(position, heading)
-        x, y, h = float(position[0]), float(position[1]), float(heading)
-        distances = [measure(x, y, h) for measure in measures]
-        bound = min(distances) + SHORTLIST_MARGIN
-        near = [i for i, d in enumerate(distances) if d <= bound]
-        if len(near) > 1:  # highway-env's own measure decides, with its tie-breaking (the first closest)
-            exact = [lanes[i].distance_with_heading(position, heading) for i in near]
-            near = [near[int(np.argmin(exact))]]
-        return indexes[near[0]]
+            self._lanes = indexes, lanes, all(isinstance(lane, VECTORISED_LANES) for lane in lanes)
+        indexes, lanes, vectorised = self._lanes
+        if not vectorised:
+            return [super(FastRoadNetwork, self).get_closest_lane_index(p, h) for p, h in zip(positions, headings)]
+        distances = np.stack([lane_distances(lane, positions, headings) for lane in lanes])  # (lanes, N)
+        closest = np.argmin(distances, axis=0)
+        near = distances <= distances.min(axis=0) + SHORTLIST_MARGIN
+        for n in np.flatnonzero(near.sum(axis=0) > 1):
+            shortlist = np.flatnonzero(near[:, n])
+            exact = [lanes[i].distance_with_heading(positions[n], headings[n]) for i in shortlist]
+            closest[n] = shortlist[int(np.argmin(exact))]
+        return [indexes[i] for i in closest]
 
 
 class FastRoad(Road):
@@ -136,21 +159,10 @@ class FastRoad(Road):
     def __init__(self, network: RoadNetwork | None = None, **kwargs):
         super().__init__(network=FastRoadNetwork.sharing(network or RoadNetwork()), **kwargs)
 
-    _snapshot = None  # while the drivers decide (``act``): what ``_snapshot_now`` gives, shared by every search
-
-    def _snapshot_now(self) -> tuple[list, np.ndarray, dict, dict]:
-        """The vehicles and objects a neighbour search considers (no landmarks), their positions, each one's
-        index by ``id``, and a cache of each lane's (longitudinal coordinates, on-lane mask) of them."""
-        entities = [v for v in self.vehicles + self.objects if not isinstance(v, Landmark)]
-        positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
-        return entities, positions, {id(v): i for i, v in enumerate(entities)}, {}
+    _snapshot = None  # while the drivers decide (``act_roads``): its roads' ``snapshot``, shared by every search
 
     def act(self) -> None:
-        self._snapshot = self._snapshot_now()  # nothing moves while the drivers decide
-        try:
-            super().act()
-        finally:
-            self._snapshot = None
+        act_roads([self])
 
     def neighbour_vehicles(self, vehicle, lane_index=None):
         """The vehicles just ahead of and behind ``vehicle`` on ``lane_index`` (default: its own lane)."""
@@ -160,46 +172,161 @@ class FastRoad(Road):
         lane = self.network.get_lane(lane_index)
         if self.neighbour_vehicles_connected_lanes or not isinstance(lane, VECTORISED_LANES):
             return super().neighbour_vehicles(vehicle, lane_index)
-        entities, positions, index, lanes = self._snapshot or self._snapshot_now()
-        if not entities:
-            return None, None
-        if lane_index not in lanes:
-            s_lane, lat = lane_coordinates(lane, positions)
-            lanes[lane_index] = s_lane, ((np.abs(lat) <= lane.width / 2 + ON_LANE_MARGIN_M)
-                                         & (s_lane >= -lane.VEHICLE_LENGTH) & (s_lane < lane.length + lane.VEHICLE_LENGTH))
-        s_all, on_lane = lanes[lane_index]
-        s = lane_coordinates(lane, np.asarray(vehicle.position, dtype=np.float64)[None])[0][0]
-        candidate = on_lane.copy()
-        if id(vehicle) in index:
-            candidate[index[id(vehicle)]] = False
-        ahead = np.flatnonzero(candidate & (s_all >= s))
-        behind = np.flatnonzero(candidate & (s_all < s))
-        front = rear = None
-        if len(ahead):  # the nearest ahead; on a tie the last in the list (highway-env's loop order)
-            nearest = s_all[ahead].min()
-            front = entities[ahead[np.flatnonzero(s_all[ahead] == nearest)[-1]]]
-        if len(behind):  # the nearest behind; on a tie the first in the list
-            rear = entities[behind[np.argmax(s_all[behind])]]
-        return front, rear
+        entities, positions, sizes, index, tables = self._snapshot or snapshot([self])
+        if id(vehicle) not in index:  # not on the road: highway-env's own search
+            return super().neighbour_vehicles(vehicle, lane_index)
+        if id(lane) not in tables:
+            tables[id(lane)] = [[entities[k] if k >= 0 else None for k in row]
+                                for row in neighbour_table(lane, positions, sizes).tolist()]
+        fronts, rears = tables[id(lane)]
+        return fronts[index[id(vehicle)]], rears[index[id(vehicle)]]
 
     def step(self, dt: float) -> None:
-        for vehicle in self.vehicles:
+        step_roads([self], dt)
+
+
+class BatchedDriver:
+    """A vehicle whose decisions and moves are made for many vehicles at once, on one road or several.
+
+    Deciding (``act_roads``): ``prepare`` does the part that must run in the road's order (it may change what
+    later drivers read, such as a target lane) and says whether the driver decides this tick; ``act_batch`` (a
+    staticmethod, one function for a whole family of classes) then sets the action of each of those, reading
+    no other's action. Moving: its ``step`` is ``before_move`` and then highway-env's ``Vehicle.step``, which
+    ``step_roads`` does for all such vehicles at once (``move``).
+    """
+
+    def prepare(self) -> bool:
+        raise NotImplementedError
+
+    @staticmethod
+    def act_batch(drivers: list) -> None:
+        raise NotImplementedError
+
+    def before_move(self, dt: float) -> None:
+        """The vehicle's own part of a step, before it moves."""
+
+    def step(self, dt: float) -> None:
+        self.before_move(dt)
+        Vehicle.step(self, dt)
+
+
+def move(vehicles: list, dt: float) -> None:
+    """highway-env's ``Vehicle.step`` for many vehicles, its bicycle model as arrays: the same arithmetic, so
+    the same states; their lanes are left to the caller (``on_state_update`` is not run)."""
+    for vehicle in vehicles:
+        vehicle.clip_actions()
+    steering = np.array([v.action["steering"] for v in vehicles], dtype=np.float64)
+    speed, heading, length = np.array([(v.speed, v.heading, v.LENGTH) for v in vehicles],
+                                      dtype=np.float64).reshape(-1, 3).T
+    beta = np.arctan(1 / 2 * np.tan(steering))
+    displacement = speed[:, None] * np.stack([np.cos(heading + beta), np.sin(heading + beta)], axis=1) * dt
+    turn = speed * np.sin(beta) / (length / 2) * dt
+    for vehicle, shift, rotation in zip(vehicles, displacement, turn):
+        vehicle.position += shift
+        if vehicle.impact is not None:
+            vehicle.position += vehicle.impact
+            vehicle.crashed = True
+            vehicle.impact = None
+        vehicle.heading += rotation
+        vehicle.speed += vehicle.action["acceleration"] * dt
+
+
+def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, np.ndarray, dict, dict]:
+    """What a neighbour search on these roads considers: their vehicles and objects (no landmarks), road by
+    road, the positions (N, 2), how many each road has (R,), each one's index by ``id``, and a cache of each
+    lane's (fronts, rears) of them all (``neighbour_table``, by the lane's ``id``)."""
+    per_road = [[v for v in road.vehicles + road.objects if not isinstance(v, Landmark)] for road in roads]
+    entities = [v for group in per_road for v in group]
+    positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
+    return entities, positions, np.array([len(g) for g in per_road]), {id(v): i for i, v in enumerate(entities)}, {}
+
+
+def act_roads(roads: list[FastRoad]) -> None:
+    """Every vehicle of several independent roads decides (highway-env's ``Road.act`` for each), the
+    ``BatchedDriver`` families in one batch each; nothing moves meanwhile, so all neighbour searches share
+    one snapshot of all the roads (each lane's neighbours of every road found at once)."""
+    batches: dict = {}
+    shared = snapshot(roads)
+    for road in roads:
+        road._snapshot = shared
+    try:
+        for road in roads:
+            for vehicle in road.vehicles:
+                if not isinstance(vehicle, BatchedDriver):
+                    vehicle.act()
+                elif vehicle.prepare():
+                    batches.setdefault(type(vehicle).act_batch, []).append(vehicle)
+        for act_batch, drivers in batches.items():
+            act_batch(drivers)
+    finally:
+        for road in roads:
+            road._snapshot = None
+
+
+def step_roads(roads: list[FastRoad], dt: float) -> None:
+    """highway-env's ``Road.step`` for several independent roads: every vehicle moves (its own ``step``; the
+    ``BatchedDriver`` ones all at once), then
+    the closest lanes of all are searched at once (``FastRoadNetwork.closest_lanes``), then collisions are
+    handled road by road in highway-env's order (``_handle_collisions``)."""
+    vehicles = [v for road in roads for v in road.vehicles]
+    if not vehicles:
+        return
+    detach = not any(road.record_history for road in roads)  # a vehicle without a road skips its lane search
+    batched = []
+    for vehicle in vehicles:
+        if not detach:
             vehicle.step(dt)
-        vehicles = self.vehicles
-        if len(vehicles) > 1:  # highway-env's own distance pre-check, for all pairs at once
-            position = np.array([v.position for v in vehicles], dtype=np.float64)
-            diagonal = np.array([v.diagonal for v in vehicles], dtype=np.float64)
-            speed = np.array([v.speed for v in vehicles], dtype=np.float64)
-            delta = position[None] - position[:, None]
-            distance = np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
-            reach = (diagonal[:, None] + diagonal[None]) / 2 + speed[:, None] * dt
-            i, j = np.nonzero(np.triu(distance <= reach, k=1))
-            heading = np.array([v.heading for v in vehicles], dtype=np.float64)
-            half_size = np.array([[v.LENGTH, v.WIDTH] for v in vehicles], dtype=np.float64) / 2
-            keep = ~separated(position, heading, half_size, speed[:, None] * np.stack(
-                [np.cos(heading), np.sin(heading)], axis=1) * dt, i, j)
-            for a, b in zip(i[keep], j[keep]):
-                vehicles[a].handle_collisions(vehicles[b], dt)
-        for vehicle in vehicles:
-            for other in self.objects:
-                vehicle.handle_collisions(other, dt)
+        elif isinstance(vehicle, BatchedDriver):
+            vehicle.before_move(dt)
+            batched.append(vehicle)
+        else:
+            road, vehicle.road = vehicle.road, None
+            vehicle.step(dt)
+            vehicle.road = road
+    if batched:
+        move(batched, dt)
+    position = np.array([v.position for v in vehicles], dtype=np.float64)
+    heading = np.array([v.heading for v in vehicles], dtype=np.float64)
+    if detach:
+        _update_lanes(roads, vehicles, position, heading)
+    _handle_collisions(roads, dt)
+
+
+def _handle_collisions(roads: list[FastRoad], dt: float) -> None:
+    """highway-env's collision loop of each road (every pair of vehicles, then every vehicle with every object),
+    the exact test skipped where its distance pre-check (with a hair of margin) or ``separated`` rules it out."""
+    per_road = [road.vehicles + road.objects for road in roads]
+    bodies = [b for group in per_road for b in group]
+    index, real = blocks([len(group) for group in per_road])
+    position = np.array([b.position for b in bodies], dtype=np.float64).reshape(-1, 2)
+    heading, speed, diagonal, length, width = np.array(
+        [(b.heading, b.speed, b.diagonal, b.LENGTH, b.WIDTH) for b in bodies], dtype=np.float64).reshape(-1, 5).T
+    column = np.arange(index.shape[1])
+    vehicle = column[None, :] < np.array([len(road.vehicles) for road in roads])[:, None]  # (R, m)
+    reach = diagonal[index] / 2 + speed[index] * dt + PRECHECK_MARGIN_M  # highway-env's pre-check, per vehicle
+    delta = position[index][:, None] - position[index][:, :, None]  # (R, m, m, 2): row body to column body
+    near = (np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2) <= reach[:, :, None] + diagonal[index][:, None] / 2)
+    near &= vehicle[:, :, None] & real[:, None, :] & (~vehicle[:, None, :] | (column[:, None] < column)[None])
+    r, a, b = np.nonzero(near)  # road by road, each row's columns in order: highway-env's loop order
+    i, j = index[r, a], index[r, b]
+    keep = ~separated(position, heading, np.stack([length, width], axis=1) / 2, speed[:, None] * np.stack(
+        [np.cos(heading), np.sin(heading)], axis=1) * dt, i, j)
+    r, i, j, pair = r[keep], i[keep], j[keep], vehicle[r[keep], b[keep]]
+    bounds = np.searchsorted(r, np.arange(len(roads) + 1))
+    for start, end in zip(bounds[:-1], bounds[1:]):  # road by road: its vehicle pairs, then its objects
+        for among in (pair[start:end], ~pair[start:end]):
+            for x, y in zip(i[start:end][among], j[start:end][among]):
+                bodies[x].handle_collisions(bodies[y], dt)
+
+
+def _update_lanes(roads: list[FastRoad], vehicles: list, position: np.ndarray, heading: np.ndarray) -> None:
+    """Each vehicle's lane (what highway-env's ``on_state_update`` sets), searched at once per lane network."""
+    start = np.cumsum([0] + [len(road.vehicles) for road in roads])
+    networks: dict = {}
+    for r, road in enumerate(roads):
+        networks.setdefault(id(road.network), (road.network, []))[1].append(np.arange(start[r], start[r + 1]))
+    for network, parts in networks.values():
+        rows = np.concatenate(parts)
+        for k, lane_index in zip(rows, network.closest_lanes(position[rows], heading[rows])):
+            vehicles[k].lane_index = lane_index
+            vehicles[k].lane = network.get_lane(lane_index)

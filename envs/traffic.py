@@ -8,16 +8,131 @@ ones enter at its edges where a lane has room, keeping the density.
 from __future__ import annotations
 
 import numpy as np
+from highway_env import utils
 from highway_env.vehicle.behavior import AggressiveVehicle, DefensiveVehicle, IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from envs.ego import EGO_ID
+from envs.fast_road import BatchedDriver
 from envs.road import RoadLayout
 from envs.scenarios import BEHAVIOURS, Scenario
 from envs.scene import FRAME_DT
 
 
-class YieldingVehicle(IDMVehicle):
+class IDMDriver(BatchedDriver, IDMVehicle):
+    """highway-env's IDM/MOBIL driver, its steering and acceleration decided in one batch with the others'."""
+
+    def act(self, action=None):
+        if self.prepare():
+            self.act_batch([self])
+
+    def prepare(self) -> bool:
+        """Follow the road and change lanes (MOBIL) in the road's order; a crashed driver decides nothing."""
+        if self.crashed:
+            return False
+        self.follow_road()
+        if self.enable_lane_change:
+            self.change_lane_policy()
+        return True
+
+    @staticmethod
+    def act_batch(drivers: list[IDMDriver]) -> None:
+        """highway-env's ``IDMVehicle.act`` after the lane decision: the lane-centre steering as arrays, the IDM
+        acceleration behind the leader on the driver's lane (and on its target lane while it changes)."""
+        coordinates: dict = {}
+        steering = lane_steering(drivers, coordinates)
+        acc = idm_acceleration(drivers, [d.road.neighbour_vehicles(d, d.lane_index)[0] for d in drivers], coordinates)
+        changing = [i for i, d in enumerate(drivers) if d.lane_index != d.target_lane_index]
+        if changing:  # also behind the leader on the target lane
+            among = [drivers[i] for i in changing]
+            target = idm_acceleration(among, [d.road.neighbour_vehicles(d, d.target_lane_index)[0] for d in among],
+                                      coordinates)
+            acc[changing] = np.where(target < acc[changing], target, acc[changing])  # Python's min, ties included
+        acc = np.clip(acc, -np.array([d.ACC_MAX for d in drivers], dtype=np.float64),
+                      np.array([d.ACC_MAX for d in drivers], dtype=np.float64))
+        for driver, steer, a in zip(drivers, steering, acc):
+            Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
+            driver.respond()
+
+    def respond(self) -> None:
+        """A last word on the action just set; a plain IDM driver has none."""
+
+    def before_move(self, dt: float) -> None:
+        self.timer += dt  # highway-env's IDMVehicle.step: the lane-change timer
+
+
+class LinearDriver(BatchedDriver):
+    """highway-env's linear drivers (``LinearVehicle``: aggressive, defensive), their features computed in one
+    batch with the others'; the products with each driver's own parameters stay its own dot products."""
+
+    def act(self, action=None):
+        if self.prepare():
+            self.act_batch([self])
+
+    def prepare(self) -> bool:
+        """``LinearVehicle.act`` up to its decision: regression data (if collecting), follow the road, MOBIL."""
+        if self.collecting_data:
+            self.collect_data()
+        return IDMDriver.prepare(self)
+
+    def before_move(self, dt: float) -> None:
+        self.timer += dt  # highway-env's IDMVehicle.step: the lane-change timer
+
+    @staticmethod
+    def act_batch(drivers: list) -> None:
+        """``IDMVehicle.act`` with ``LinearVehicle``'s steering and acceleration: their features as arrays."""
+        n, coordinates = len(drivers), {}
+        lateral, future_heading, squared = np.empty(n), np.empty(n), np.empty(n)
+        for i, driver in enumerate(drivers):
+            lane = driver.road.network.get_lane(driver.target_lane_index)
+            longitudinal, lateral[i] = on_lane(coordinates, lane, driver)
+            future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
+            squared[i] = utils.not_zero(driver.speed) ** 2  # a scalar power: it rounds as C's pow, not as x * x
+        speed, heading, length, max_angle, acc_max = np.array(
+            [(d.speed, d.heading, d.LENGTH, d.MAX_STEERING_ANGLE, d.ACC_MAX) for d in drivers],
+            dtype=np.float64).reshape(-1, 5).T
+        features = np.stack([(((future_heading - heading) + np.pi) % (2 * np.pi) - np.pi) * length / _not_zero(speed),
+                             -lateral * length / squared], axis=1)  # LinearVehicle.steering_features
+        steering = np.clip([float(np.dot(np.array(d.STEERING_PARAMETERS), f)) for d, f in zip(drivers, features)],
+                           -max_angle, max_angle)
+        acc = _linear_acceleration(drivers, [d.road.neighbour_vehicles(d, d.lane_index)[0] for d in drivers],
+                                   coordinates)
+        changing = [i for i, d in enumerate(drivers) if d.lane_index != d.target_lane_index]
+        if changing:  # also behind the leader on the target lane
+            among = [drivers[i] for i in changing]
+            target = _linear_acceleration(
+                among, [d.road.neighbour_vehicles(d, d.target_lane_index)[0] for d in among], coordinates)
+            acc[changing] = np.where(target < acc[changing], target, acc[changing])  # Python's min, ties included
+        acc = np.clip(acc, -acc_max, acc_max)
+        for driver, steer, a in zip(drivers, steering, acc):
+            Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
+
+
+def _linear_acceleration(drivers: list, fronts: list, coordinates: dict) -> np.ndarray:
+    """``LinearVehicle.acceleration(driver, front)`` of each driver: its features (speed to the desired one,
+    closing on the leader, gap below the safe one) as arrays, dotted with its own parameters."""
+    speed, target, gap_wanted, time_wanted = np.array([(d.speed, d.target_speed, d.DISTANCE_WANTED, d.TIME_WANTED)
+                                                       for d in drivers], dtype=np.float64).reshape(-1, 4).T
+    safe = gap_wanted + np.maximum(speed, 0) * time_wanted
+    closing, short = np.zeros(len(drivers)), np.zeros(len(drivers))  # no leader: neither term
+    for i, (driver, front) in enumerate(zip(drivers, fronts)):
+        if front is not None:
+            closing[i] = front.speed - driver.speed
+            distance = on_lane(coordinates, driver.lane, front)[0] - on_lane(coordinates, driver.lane, driver)[0]
+            short[i] = distance - safe[i]
+    features = np.stack([target - speed, np.where(closing < 0, closing, 0.0), np.where(short < 0, short, 0.0)], axis=1)
+    return np.array([float(np.dot(d.ACCELERATION_PARAMETERS, f)) for d, f in zip(drivers, features)])
+
+
+class AggressiveDriver(LinearDriver, AggressiveVehicle):
+    """highway-env's aggressive linear driver, deciding in batches."""
+
+
+class DefensiveDriver(LinearDriver, DefensiveVehicle):
+    """highway-env's defensive linear driver, deciding in batches."""
+
+
+class YieldingVehicle(IDMDriver):
     """A courteous IDM/MOBIL driver that opens a gap for a car visibly moving into its lane.
 
     A vehicle in an adjacent lane, ahead or alongside, whose lateral speed
@@ -31,10 +146,7 @@ class YieldingVehicle(IDMVehicle):
     MIN_LATERAL_SPEED = 0.3  # m/s towards this lane
     MAX_YIELD_DECEL = 4.0
 
-    def act(self, action=None):
-        super().act()
-        if self.crashed:
-            return
+    def respond(self) -> None:
         merging = self.merging_vehicle()
         if merging is not None:
             yield_acc = self.acceleration(ego_vehicle=self, front_vehicle=merging)
@@ -59,7 +171,7 @@ class YieldingVehicle(IDMVehicle):
         return best
 
 
-class PlatoonDriver(IDMVehicle):
+class PlatoonDriver(BatchedDriver, IDMVehicle):
     """A driver of a dense platoon: keeps its lane and its own time headway; its trait is hidden from the planner.
 
     Longitudinally it follows its leader at bumper gap ``MIN_GAP_M + speed x headway`` (a linear
@@ -92,43 +204,151 @@ class PlatoonDriver(IDMVehicle):
         """No IDM parameters to randomise: the headway is drawn by the spawner."""
 
     def act(self, action=None):
+        if self.prepare():
+            self.act_batch([self])
+
+    def before_move(self, dt: float) -> None:
+        self.timer += dt  # highway-env's IDMVehicle.step: the lane-change timer
+
+    def prepare(self) -> bool:
+        """At a lane's end, on to the next; a crashed driver decides nothing."""
         if self.crashed:
-            return
+            return False
         self.follow_road()
-        steering = float(np.clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
-                                 self.MAX_STEERING_ANGLE))
-        front, _ = self.road.neighbour_vehicles(self, self.lane_index)
-        ego = self.committing_ego()
-        closing = ego is not None and self.trait == "closing"
-        headway = self.CLOSING_HEADWAY_S if closing else self.headway_s
-        acc = self.FREE_GAIN * (self.target_speed + (self.CLOSING_EXTRA_MPS if closing else 0.0) - self.speed)
-        if front is not None:
-            acc = min(acc, self.following(front, headway))
-        if ego is not None and self.trait == "courteous":
-            acc = min(acc, max(self.following(ego, headway), -self.MAX_YIELD_DECEL))
-        Vehicle.act(self, {"steering": steering, "acceleration": float(np.clip(acc, -self.ACC_MAX, self.MAX_ACC))})
+        return True
 
-    def following(self, leader, headway: float) -> float:
-        """The car-following acceleration behind ``leader`` at ``headway`` (inf-free: far leaders give none)."""
-        gap = self.lane_distance_to(leader) - (self.LENGTH + leader.LENGTH) / 2
-        if gap > self.LEADER_RANGE_M:
-            return np.inf
-        wanted = self.MIN_GAP_M + self.speed * headway
-        closing = leader.speed * np.cos(leader.heading - self.heading) - self.speed
-        return self.GAP_GAIN * (gap - wanted) + self.SPEED_GAIN * closing
+    @staticmethod
+    def act_batch(drivers: list[PlatoonDriver]) -> None:
+        """Each driver's steering (highway-env's lane-centre control) and acceleration, as arrays over all of
+        them: every value as the driver's own scalar arithmetic would give it. Lane coordinates stay
+        highway-env's own calls (their dot products round as its BLAS does), made once per vehicle and lane.
+        The tuning constants are read from each driver's class (the spawner varies only headway and speed)."""
+        n = len(drivers)
+        coordinates: dict = {}
+        steering = lane_steering(drivers, coordinates)
+        front_distance = np.full(n, np.inf)
+        fronts, egos, ego_of = [], {}, []
+        for i, driver in enumerate(drivers):
+            front, _ = driver.road.neighbour_vehicles(driver, driver.lane_index)
+            fronts.append(driver if front is None else front)  # itself as a stand-in leader at distance inf
+            if front is not None:  # Vehicle.lane_distance_to
+                front_distance[i] = (on_lane(coordinates, driver.lane, front)[0]
+                                     - on_lane(coordinates, driver.lane, driver)[0])
+            if id(driver.road) not in egos:
+                egos[id(driver.road)] = next((v for v in driver.road.vehicles if v.citsim_id == EGO_ID), None)
+            ego_of.append(egos[id(driver.road)])
+        has_ego = np.array([e is not None for e in ego_of])
+        ego_of = [driver if e is None else e for e, driver in zip(ego_of, drivers)]  # stand-ins, never committing
+        classes: dict = {}
+        kind = np.array([classes.setdefault(type(d), len(classes)) for d in drivers])
 
-    def committing_ego(self):
-        """The ego, when it moves sideways towards this lane from the next one, alongside or just ahead."""
-        ego = next((v for v in self.road.vehicles if v.citsim_id == EGO_ID), None)
-        if ego is None:
-            return None
-        width = self.lane.width_at(0.0)
-        dx = ego.position[0] - self.position[0]
-        dy = self.position[1] - ego.position[1]
-        towards = ego.speed * np.sin(ego.heading) * np.sign(dy)
-        lo, hi = self.ALONGSIDE_M
-        return ego if lo < dx < hi and 0.25 * width < abs(dy) < 1.5 * width and towards > self.COMMIT_LATERAL_MPS \
-            else None
+        def constant(name: str) -> np.ndarray:
+            return np.array([getattr(c, name) for c in classes], dtype=np.float64)[kind]
+
+        def state(name: str, among: list) -> np.ndarray:
+            return np.array([getattr(v, name) for v in among], dtype=np.float64)
+
+        speed, heading, length = state("speed", drivers), state("heading", drivers), constant("LENGTH")
+        ego_x, ego_y = np.array([e.position for e in ego_of], dtype=np.float64).reshape(-1, 2).T
+        position = np.array([d.position for d in drivers], dtype=np.float64).reshape(-1, 2)
+        width = np.array([d.lane.width_at(0.0) for d in drivers], dtype=np.float64)
+        dx, dy = ego_x - position[:, 0], position[:, 1] - ego_y
+        towards = state("speed", ego_of) * np.sin(state("heading", ego_of)) * np.sign(dy)
+        low, high = np.array([c.ALONGSIDE_M for c in classes], dtype=np.float64).reshape(-1, 2)[kind].T
+        committing = (has_ego & (low < dx) & (dx < high) & (0.25 * width < np.abs(dy)) & (np.abs(dy) < 1.5 * width)
+                      & (towards > constant("COMMIT_LATERAL_MPS")))
+        trait = np.array([c.trait for c in classes])[kind]
+        closing = committing & (trait == "closing")
+        headway = np.where(closing, constant("CLOSING_HEADWAY_S"), state("headway_s", drivers))
+        acc = constant("FREE_GAIN") * (state("target_speed", drivers) + np.where(closing, constant("CLOSING_EXTRA_MPS"),
+                                                                                  0.0) - speed)
+
+        def following(distance: np.ndarray, leaders: list) -> np.ndarray:
+            gap = distance - (length + state("LENGTH", leaders)) / 2
+            wanted = constant("MIN_GAP_M") + speed * headway
+            closing_speed = state("speed", leaders) * np.cos(state("heading", leaders) - heading) - speed
+            return np.where(gap > constant("LEADER_RANGE_M"), np.inf,
+                            constant("GAP_GAIN") * (gap - wanted) + constant("SPEED_GAIN") * closing_speed)
+
+        behind_front = following(front_distance, fronts)
+        acc = np.where(behind_front < acc, behind_front, acc)  # Python's min(acc, ...), ties included
+        yielding = committing & (trait == "courteous")
+        if yielding.any():
+            ego_distance = np.full(n, np.inf)
+            for i in np.flatnonzero(yielding):
+                ego_distance[i] = (on_lane(coordinates, drivers[i].lane, ego_of[i])[0]
+                                   - on_lane(coordinates, drivers[i].lane, drivers[i])[0])
+            behind_ego = following(ego_distance, ego_of)
+            floor = -constant("MAX_YIELD_DECEL")
+            behind_ego = np.where(floor > behind_ego, floor, behind_ego)  # Python's max(..., floor)
+            acc = np.where(yielding & (behind_ego < acc), behind_ego, acc)
+        acc = np.clip(acc, -constant("ACC_MAX"), constant("MAX_ACC"))
+        for driver, steer, a in zip(drivers, steering, acc):
+            Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
+
+
+def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: dict) -> np.ndarray:
+    """highway-env's ``IDMVehicle.acceleration(driver, front)`` of each driver behind its leader (None: a free
+    road), as arrays with each driver's own parameters. The distances are highway-env's lane coordinates (kept
+    in ``coordinates``, ``on_lane``), the relative speeds its per-driver dot products."""
+    speed, heading, target, comfort_max, comfort_min, delta, gap_wanted, time_wanted = np.array(
+        [(d.speed, d.heading, d.target_speed, d.COMFORT_ACC_MAX, d.COMFORT_ACC_MIN, d.DELTA, d.DISTANCE_WANTED,
+          d.TIME_WANTED) for d in drivers], dtype=np.float64).reshape(-1, 8).T
+    limit = np.array([np.nan if d.lane.speed_limit is None else d.lane.speed_limit for d in drivers],
+                     dtype=np.float64)
+    target = np.where(np.isnan(limit), target, np.clip(target, 0, limit))
+    acc = comfort_max * (1 - np.power(np.where(0 > speed, 0, speed) / np.abs(_not_zero(target)), delta))
+    led = [i for i, front in enumerate(fronts) if front is not None]
+    if led:
+        leaders = [fronts[i] for i in led]
+        distance = np.array([on_lane(coordinates, drivers[i].lane, f)[0]
+                             - on_lane(coordinates, drivers[i].lane, drivers[i])[0] for i, f in zip(led, leaders)])
+        direction = np.stack([np.cos(heading[led]), np.sin(heading[led])], axis=1)  # Vehicle.direction
+        leader_speed, leader_heading = np.array([(f.speed, f.heading) for f in leaders],
+                                                dtype=np.float64).reshape(-1, 2).T
+        closing = speed[led][:, None] * direction - leader_speed[:, None] * np.stack(
+            [np.cos(leader_heading), np.sin(leader_heading)], axis=1)  # the velocities' difference
+        dv = np.array([np.dot(c, u) for c, u in zip(closing, direction)])  # highway-env's own dot products
+        wanted = gap_wanted[led] + speed[led] * time_wanted[led] + speed[led] * dv / (
+            2 * np.sqrt(-comfort_max[led] * comfort_min[led]))  # IDMVehicle.desired_gap
+        acc[led] -= comfort_max[led] * np.power(wanted / _not_zero(distance), 2)
+    return acc
+
+
+def on_lane(coordinates: dict, lane, vehicle) -> tuple[float, float]:
+    """highway-env's ``lane.local_coordinates(vehicle.position)``, made once per lane and vehicle in a tick
+    (``coordinates``, by their ``id``s)."""
+    key = id(lane), id(vehicle)
+    if key not in coordinates:
+        coordinates[key] = lane.local_coordinates(vehicle.position)
+    return coordinates[key]
+
+
+def _not_zero(x: np.ndarray) -> np.ndarray:
+    """highway-env's ``utils.not_zero`` for arrays: values within 0.01 of zero become +-0.01."""
+    return np.where(np.abs(x) > 1e-2, x, np.where(x >= 0, 1e-2, -1e-2))
+
+
+def lane_steering(drivers: list, coordinates: dict) -> np.ndarray:
+    """highway-env's ``ControlledVehicle.steering_control`` towards each driver's target lane, as arrays: the
+    lateral offset and the lane's heading ``TAU_PURSUIT`` ahead -> a lateral speed -> a heading -> a heading
+    rate -> a steering angle. Lane coordinates are highway-env's own (``on_lane``)."""
+    n = len(drivers)
+    lateral, future_heading = np.empty(n), np.empty(n)
+    for i, driver in enumerate(drivers):
+        lane = driver.road.network.get_lane(driver.target_lane_index)
+        longitudinal, lateral[i] = on_lane(coordinates, lane, driver)
+        future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
+    speed = np.array([d.speed for d in drivers], dtype=np.float64)
+    heading = np.array([d.heading for d in drivers], dtype=np.float64)
+    length, kp_lateral, kp_heading, max_angle = np.array([(d.LENGTH, d.KP_LATERAL, d.KP_HEADING, d.MAX_STEERING_ANGLE)
+                                                          for d in drivers], dtype=np.float64).reshape(-1, 4).T
+    speed = _not_zero(speed)
+    heading_command = np.arcsin(np.clip(-kp_lateral * lateral / speed, -1, 1))
+    heading_ref = future_heading + np.clip(heading_command, -np.pi / 4, np.pi / 4)
+    heading_rate = kp_heading * (((heading_ref - heading) + np.pi) % (2 * np.pi) - np.pi)  # utils.wrap_to_pi
+    slip = np.arcsin(np.clip(length / 2 / speed * heading_rate, -1, 1))
+    return np.clip(np.arctan(2 * np.tan(slip)), -max_angle, max_angle)
 
 
 class CourteousDriver(PlatoonDriver):
@@ -144,9 +364,9 @@ class IgnoringDriver(PlatoonDriver):
 
 
 BEHAVIOUR_CLASSES = {
-    "idm": IDMVehicle,
-    "aggressive": AggressiveVehicle,
-    "defensive": DefensiveVehicle,
+    "idm": IDMDriver,
+    "aggressive": AggressiveDriver,
+    "defensive": DefensiveDriver,
     "yielding": YieldingVehicle,
     "courteous": CourteousDriver,
     "closing": ClosingDriver,
