@@ -54,6 +54,7 @@ class Scenario:
     window_behind_m: float = 80.0  # traffic kept behind the ego
     window_ahead_m: float = 160.0  # traffic kept ahead of the ego
     ego_start_lane: int = 0
+    ego_start_x_m: tuple[float, float] = (60.0, 120.0)  # exit: the range of the ego's start x (the exit lane opens at 400 m)
     headway_s: tuple[float, float] = (0.0, 0.0)  # > 0: traffic spawns in platoons, bumper gap = speed x U(low, high)
     merge_lane_end_m: float = 310.0  # merge: where the acceleration lane ends; lane_drop: where the lane ends
     goal_linger_s: float = 0.0  # merge / lane_drop: > 0 ends the episode this long after the merge; 0: at the time limit
@@ -113,6 +114,9 @@ class Scenario:
         if not (_number(low) and _number(high) and 0 < low <= high < 100):
             raise bad("traffic_speed_mps", f"must be [low, high] with 0 < low <= high < 100 m/s, got "
                                            f"{list(self.traffic_speed_mps)}")
+        low, high = self.ego_start_x_m
+        if not (_number(low) and _number(high) and 0 <= low <= high <= 350):
+            raise bad("ego_start_x_m", f"must be [low, high] with 0 <= low <= high <= 350 m, got {list(self.ego_start_x_m)}")
         low, high = self.headway_s
         if not (_number(low) and _number(high) and 0 <= low <= high <= 10):
             raise bad("headway_s", f"must be [low, high] with 0 <= low <= high <= 10 s, got {list(self.headway_s)}")
@@ -207,7 +211,8 @@ BUILTINS: dict[str, Scenario] = {
     "exit_interactive": Scenario(
         name="exit_interactive",
         road="exit",
-        description="two-lane highway; the ego must cross a dense platoon (0.3-0.8 s gaps) in the right lane to exit",
+        description="two-lane highway; the ego starts 70-100 m before the exit lane opens and must cross a dense "
+                    "platoon (0.3-0.8 s gaps) in the right lane to exit",
         duration_s=22.0,
         vehicles_density=2.0,
         vehicles_count=20,
@@ -218,6 +223,7 @@ BUILTINS: dict[str, Scenario] = {
         lanes_count=2,
         road_length_m=800.0,
         ego_start_lane=0,
+        ego_start_x_m=(300.0, 330.0),  # close to the exit: no time to learn the drivers' traits by waiting
         headway_s=(0.3, 0.8),
         window_behind_m=60.0,
         window_ahead_m=100.0,
@@ -228,9 +234,10 @@ INTERACTIVE = ("merge_interactive", "lane_drop", "exit_interactive")
 # Keys a scenario TOML file may set, besides ``base``.
 TOML_KEYS = ("name", "description", "duration_s", "vehicles_density", "vehicles_count", "traffic_mix",
              "traffic_speed_mps", "ego_target_speed_mps", "ego_start_speed_mps", "simulation_hz",
-             "lanes_count", "road_length_m", "window_behind_m", "window_ahead_m", "ego_start_lane", "headway_s",
+             "lanes_count", "road_length_m", "window_behind_m", "window_ahead_m", "ego_start_lane", "ego_start_x_m",
+             "headway_s",
              "merge_lane_end_m", "goal_linger_s", "lane_width_m", "driver_spread", "speed_change_s")
-RANGE_KEYS = ("traffic_speed_mps", "headway_s")  # [low, high] pairs
+RANGE_KEYS = ("traffic_speed_mps", "headway_s", "ego_start_x_m")  # [low, high] pairs
 
 
 def builtin(name: str) -> Scenario:
@@ -277,6 +284,8 @@ def scenario_from_table(table: dict, source: str) -> Scenario:
             if not (isinstance(value, list) and len(value) == 2 and all(_number(v) for v in value)):
                 raise ScenarioError(f"{source}: {key} must be [low, high] (finite numbers), got {value!r}")
             changes[key] = tuple(float(v) for v in value)
+    if "ego_start_x_m" in changes and base.road != "exit":
+        raise ScenarioError(f"{source}: ego_start_x_m applies to the exit road only; remove it")
     if "ego_start_lane" in changes:
         lane = changes["ego_start_lane"]
         lanes = changes.get("lanes_count", base.lanes_count)

@@ -76,7 +76,7 @@ class World:
             lane = network.get_lane(lane_index)
             position = lane.position(rng.uniform(100.0, 130.0), 0.0)
         else:
-            x = rng.uniform(60.0, 120.0) if s.road == "exit" else 300.0
+            x = rng.uniform(*s.ego_start_x_m) if s.road == "exit" else 300.0
             lane_number = s.ego_start_lane if s.road == "exit" else int(rng.integers(s.lanes_count))
             lane_index = layout.main_lane_index(x, lane_number)
             lane = network.get_lane(lane_index)

@@ -110,3 +110,19 @@ def test_stop_and_go_traffic_changes_speed_and_drivers_differ(tmp_path):
         episode.step_frame()
     changed = [v.target_speed != first[id(v)] for v in episode.world.road.vehicles if id(v) in first]
     assert any(changed)
+
+
+def test_ego_start_x_is_a_setting_of_the_exit_road_only(tmp_path):
+    near = tmp_path / "near.toml"
+    near.write_text('base = "exit"\nego_start_x_m = [300, 310]\n')
+    x = Episode(load_scenario(str(near)), 0).world.ego.position[0]
+    assert 300.0 <= x <= 310.0
+    assert 60.0 <= Episode(BUILTINS["exit"], 0).world.ego.position[0] <= 120.0
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text('base = "merge"\nego_start_x_m = [300, 310]\n')
+    with pytest.raises(ScenarioError, match="ego_start_x_m applies to the exit road only"):
+        load_scenario(str(wrong))
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "exit"\nego_start_x_m = [300, 200]\n')
+    with pytest.raises(ScenarioError, match="ego_start_x_m must be"):
+        load_scenario(str(bad))
