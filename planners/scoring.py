@@ -285,14 +285,13 @@ def road_inputs(layout: RoadLayout, positions: np.ndarray, target_lane: np.ndarr
     exists = np.array([layout.lane_exists(int(lane), float(xf)) for lane, xf in zip(nearest.ravel(), front.ravel())])
     offroad = (distance > layout.lane_width / 2 + 0.5) | ~exists.reshape(x.shape)
     final = nearest[:, -1]
-    to_goal = final[:, None] - goal_lanes[None]
-    closest = np.argmin(np.abs(to_goal), axis=1)
-    lanes_left = np.abs(to_goal[np.arange(len(final)), closest]).astype(np.float64)
-    towards = final - np.sign(to_goal[np.arange(len(final)), closest])  # the next lane on the way (itself if there)
-    x_end, y_end = x[:, -1], y[:, -1]
-    here = np.array([float(layout.lane_centre_y(int(f), xe)) for f, xe in zip(final, x_end)])
-    there = np.array([float(layout.lane_centre_y(int(t), xe)) for t, xe in zip(towards, x_end)])
-    lean = np.clip((y_end - here) * np.sign(there - here) / layout.lane_width, 0.0, 0.5)
+    rows = np.arange(len(final))
+    offsets = final[:, None] - goal_lanes[None]
+    to_goal = offsets[rows, np.argmin(np.abs(offsets), axis=1)]
+    towards = final - np.sign(to_goal)  # the next lane on the way (itself if there)
+    here, there = centres[final, rows, -1], centres[towards, rows, -1]
+    lean = np.clip((y[:, -1] - here) * np.sign(there - here) / layout.lane_width, 0.0, 0.5)
+    lanes_left = np.abs(to_goal).astype(np.float64)
     route = np.where(lanes_left > 0, lanes_left - lean, 0.0)
     return lane_y, offroad.astype(np.float64), route
 
