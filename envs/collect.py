@@ -162,19 +162,23 @@ def _use_tracker(world: World) -> TrackingEgo:
     return ego
 
 
-def _roll_branch(world: World, plan: Plan) -> tuple[list, bool]:
-    """Run ``world`` 25 frames with the ego tracking ``plan``; frames recorded and whether anyone crashed."""
+def _roll_branch(world: World, plan: Plan) -> list:
+    """Run ``world`` 25 frames with the ego tracking ``plan``; the frames recorded."""
     _use_tracker(world).follow(plan)
-    frames, crashed = [], False
+    frames = []
     for _ in range(FUTURE_FRAMES):
-        crashed |= bool(world.step_frame())
+        world.step_frame()
         frames.append(world.vehicle_states())
-    return frames, crashed
+    return frames
 
 
-def _crashed_ids(world: World, by_frame: int) -> set[int]:
-    """The vehicles of ``world`` that crashed at or before ``by_frame`` (obstacles are not vehicles)."""
-    return {i for c in world.collisions if round(c.time_s * FRAME_HZ) <= by_frame for i in c.ids if i != OBSTACLE_ID}
+def _crashes(world: World, now: int) -> tuple[set[int], bool]:
+    """For a sample at frame ``now``: the vehicles of ``world`` that crashed by the end of its future
+    (obstacles are not vehicles), and whether anyone crashed within that future."""
+    end = now + FUTURE_FRAMES
+    frames = [round(c.time_s * FRAME_HZ) for c in world.collisions]
+    ids = {i for c, f in zip(world.collisions, frames) if f <= end for i in c.ids if i != OBSTACLE_ID}
+    return ids, any(now < f <= end for f in frames)
 
 
 def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tuple[list[dict], list[float], int]:
@@ -189,7 +193,6 @@ def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tup
     world = episode.world
     frames = [world.vehicle_states()]
     scenes = {0: world.scene()}
-    crash_frames: list[int] = []
     branch_samples, spreads, crashed_branches = [], [], 0
     next_plan_at = 0.0
     while not episode.done:
@@ -202,17 +205,15 @@ def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tup
         if not use_reference and episode.time_s >= next_plan_at:
             world.ego.follow(random_plan(world, rng))
             next_plan_at = episode.time_s + rng.uniform(*config.replan_s)
-        if episode.step_frame():
-            crash_frames.append(world.frame)
+        episode.step_frame()
         frames.append(world.vehicle_states())
         scenes[world.frame] = world.scene()
 
     samples = []
     last = len(frames) - 1
     for t in range(HISTORY_FRAMES - 1, last - FUTURE_FRAMES + 1, config.stride):
-        crashed = any(t < c <= t + FUTURE_FRAMES for c in crash_frames)
         samples.append(build_sample(scenes[t], _label_past(frames, t), frames[t + 1:t + 1 + FUTURE_FRAMES], config,
-                                    seed, t, -1, _group(seed, t), _crashed_ids(world, t + FUTURE_FRAMES), crashed))
+                                    seed, t, -1, _group(seed, t), *_crashes(world, t)))
     return samples + branch_samples, spreads, crashed_branches
 
 
@@ -229,10 +230,11 @@ def _branches(world: World, frames, scene: Scene, config: CollectConfig, seed: i
     samples, finals, crashed_count = [], [], 0
     for m in range(config.counterfactual):
         branch = world.clone()
-        future, crashed = _roll_branch(branch, random_plan(branch, rng))
+        future = _roll_branch(branch, random_plan(branch, rng))
+        crashed_ids, crashed = _crashes(branch, world.frame)
         crashed_count += crashed
         sample = build_sample(scene, _label_past(frames, world.frame), future, config, seed, world.frame, m,
-                              _group(seed, world.frame), _crashed_ids(branch, branch.frame), crashed)
+                              _group(seed, world.frame), crashed_ids, crashed)
         samples.append(sample)
         if not crashed:
             finals.append(np.where(sample["is_target"][:, None], sample["future"][:, -1], np.nan))
