@@ -5,12 +5,16 @@ the tracker following randomly sampled rough plans, so ego futures are
 diverse. Every ``stride``-th frame with 3 s of history and 5 s of future
 becomes a sample. With ``counterfactual = M``, the world is cloned every
 ``branch_every`` frames and rolled forward M times, each with a different
-random rough plan: the same history with several ego futures and the true
-reaction of every target to each.
+rough plan: the same history with several ego futures and the true reaction
+of every target to each. A branch's plan is random (``random_plan``) or, with
+probability ``candidate_share``, one of the candidates a planner proposes in
+that state (a ``PlanSource``, e.g. ``planners.candidates.candidate_plans``):
+the kind of plan a conditional predictor is asked about in closed loop.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +31,7 @@ from envs.world import OBSTACLE_ID, World
 
 
 LABEL_LOOKBACK_FRAMES = int(round(LOOKBACK_S * FRAME_HZ))
+PlanSource = Callable[[World], Sequence[Plan]]  # the candidate plans for the ego of a world, now (at least one)
 
 
 @dataclass(frozen=True)
@@ -42,11 +47,14 @@ class CollectConfig:
     replan_s: tuple[float, float] = (1.0, 2.5)  # random-plan ego: time between new plans
     labels: str = "cue"  # maneuver label rule (envs.labels.LABEL_RULES)
     history_noise_m: float = 0.0  # sensor noise: N(0, this) on the other vehicles' history x and y
+    candidate_share: float = 0.0  # share of branches that follow one of a PlanSource's candidates, not a random plan
 
     def __post_init__(self):
         check_rule(self.labels)
         if not self.history_noise_m >= 0:
             raise ValueError(f"history noise must be >= 0 m, got {self.history_noise_m}")
+        if not 0.0 <= self.candidate_share <= 1.0:
+            raise ValueError(f"candidate share must be in [0, 1], got {self.candidate_share}")
 
     @property
     def area(self) -> PredictionArea:
@@ -181,12 +189,16 @@ def _crashes(world: World, now: int) -> tuple[set[int], bool]:
     return ids, any(now < f <= end for f in frames)
 
 
-def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tuple[list[dict], list[float], int]:
+def collect_episode(scenario: Scenario, seed: int, config: CollectConfig,
+                    candidates: PlanSource | None = None) -> tuple[list[dict], list[float], int]:
     """All samples of one episode, plus the counterfactual spread (m) per target and crashed-branch count.
 
     The spread of a target at a branching state is the largest distance
     between its positions at 5 s in two branches where nobody crashed.
+    ``candidates`` is needed when ``config.candidate_share`` > 0.
     """
+    if config.candidate_share and candidates is None:
+        raise ValueError(f"candidate share {config.candidate_share} needs a source of candidate plans")
     rng = np.random.default_rng([seed, 7])
     use_reference = rng.random() < config.reference_share
     episode = Episode(scenario, seed, ego="idm" if use_reference else "tracker")
@@ -198,7 +210,7 @@ def collect_episode(scenario: Scenario, seed: int, config: CollectConfig) -> tup
     while not episode.done:
         t = world.frame
         if t >= HISTORY_FRAMES - 1 and config.counterfactual and t % config.branch_every == 0:
-            out = _branches(world, frames, scenes[t], config, seed, rng)
+            out = _branches(world, frames, scenes[t], config, seed, rng, candidates)
             branch_samples += out[0]
             spreads += out[1]
             crashed_branches += out[2]
@@ -226,11 +238,27 @@ def _group(seed: int, frame: int) -> int:
     return seed * 100_000 + frame
 
 
-def _branches(world: World, frames, scene: Scene, config: CollectConfig, seed: int, rng: np.random.Generator):
+def _branch_plans(world: World, config: CollectConfig, rng: np.random.Generator,
+                  candidates: PlanSource | None) -> list[Plan]:
+    """The plans of a state's branches: each, with probability ``config.candidate_share``, one of the
+    candidates not yet taken (drawn uniformly), else a random plan. At share 0 nothing is drawn for the
+    choice, so such files stay what they were before candidates existed."""
+    options = list(candidates(world)) if config.candidate_share else []
+    plans = []
+    for _ in range(config.counterfactual):
+        if options and rng.random() < config.candidate_share:
+            plans.append(options.pop(int(rng.integers(len(options)))))
+        else:
+            plans.append(random_plan(world, rng))
+    return plans
+
+
+def _branches(world: World, frames, scene: Scene, config: CollectConfig, seed: int, rng: np.random.Generator,
+              candidates: PlanSource | None):
     samples, finals, crashed_count = [], [], 0
-    for m in range(config.counterfactual):
+    for m, plan in enumerate(_branch_plans(world, config, rng, candidates)):
         branch = world.clone()
-        future = _roll_branch(branch, random_plan(branch, rng))
+        future = _roll_branch(branch, plan)
         crashed_ids, crashed = _crashes(branch, world.frame)
         crashed_count += crashed
         sample = build_sample(scene, _label_past(frames, world.frame), future, config, seed, world.frame, m,

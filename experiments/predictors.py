@@ -13,7 +13,8 @@ Steps (each skips outputs that exist; training resumes unfinished runs):
 
 1. ``collect``: ``citsim collect`` the train / validation / test sets (seeds 1000+, 2000+, 3000+;
    counterfactual branches every 2 s, 3 on the merges, 1 elsewhere, where they cost most of the
-   simulation) into data/: the built-in merge, highway, exit and merge_interactive, and the training
+   simulation; half of the branches follow one of the planner's own candidates, the others a random
+   plan) into data/: the built-in merge, highway, exit and merge_interactive, and the training
    variants of ``experiments/scenarios/variants`` (3.5-3.75 m lanes, heterogeneous drivers, 0.1 m
    position noise on histories; eager lane changers for lane-change labels; slow stop-and-go traffic at
    2-20 m/s). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s, denser, on 3.6 m lanes)
@@ -58,6 +59,7 @@ WEIGHTS = ROOT / "citsim" / "weights"
 VARIANTS = ROOT / "experiments" / "scenarios" / "variants"
 SPLITS = {"train": 1000, "val": 2000, "test": 3000}  # first episode seed
 NOISE_M = 0.1  # history position noise of the variant sets
+CANDIDATE_SHARE = 0.5  # share of the counterfactual branches that follow one of the planner's candidates
 # scenario -> (scenario argument, history noise in m, counterfactual branches, episodes per split);
 # a split of 0 episodes is not collected. Sized for this shared 2-core machine; the test sets hold at least
 # 10 episodes each, as the paired bootstrap resamples episodes.
@@ -103,7 +105,7 @@ def collect(splits) -> None:
             scenario, noise, counterfactual, episodes = SCENARIOS[name]
             subprocess.run(CITSIM + ["collect", "--scenario", scenario, "--episodes", str(episodes[split]), "--seed",
                                      str(SPLITS[split]), "--counterfactual", str(counterfactual),
-                                     "--history-noise-m", str(noise), "--workers", "1", "--out", str(out), "--json"],
+                                     "--candidate-share", str(CANDIDATE_SHARE), "--history-noise-m", str(noise), "--workers", "1", "--out", str(out), "--json"],
                            check=True, stdout=subprocess.DEVNULL)
 
 

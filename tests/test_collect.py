@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from citsim.app.cli import main as citsim
 from envs.collect import CollectConfig, collect_episode, stack_samples
@@ -92,3 +93,51 @@ def test_crashed_vehicles_are_flagged_and_only_they_stop_being_targets(tmp_path)
     assert survivors.any()  # a crash does not throw away the other targets' responses
     everything = load_samples(path, crashed=True)
     assert (everything["is_target"] & everything["crashed"]).any()
+
+
+def _nearest_candidate(ego_future: np.ndarray, plans) -> tuple[int, float]:
+    """The candidate whose waypoints the ego's 1 Hz future (5, 2) is closest to, and the largest gap to it."""
+    gaps = [np.abs(ego_future - plan.waypoints).max() for plan in plans]
+    return int(np.argmin(gaps)), float(min(gaps))
+
+
+def test_candidate_branches_follow_distinct_planner_candidates():
+    from planners.candidates import candidate_plans
+
+    offered = {}
+
+    def source(world):
+        plans = candidate_plans(world)
+        offered[world.frame] = plans
+        return plans
+
+    config = CollectConfig(counterfactual=3, branch_every=20, candidate_share=1.0)
+    samples, _, _ = collect_episode(SHORT_MERGE, 11, config, source)
+    data = stack_samples(samples, config.max_agents)
+    branched = np.flatnonzero(data["branch"] >= 0)
+    assert len(branched) >= 3 and set(data["frame"][branched]) == set(offered)
+    for frame, plans in offered.items():
+        members = branched[data["frame"][branched] == frame]
+        assert len(plans) >= 3 and len(members) == 3
+        chosen = set()
+        for m in members:
+            ego_1hz = data["future"][m, 0, 4::5] + data["origin"][m]  # the ego's future at 1..5 s, world xy
+            index, gap = _nearest_candidate(ego_1hz, plans)
+            assert gap < 3.0  # the tracker follows the candidate it was given
+            chosen.add(index)
+        assert len(chosen) == 3  # drawn without replacement
+
+
+def test_candidate_share_needs_a_source_and_share_zero_never_asks_it():
+    with pytest.raises(ValueError, match="candidate share"):
+        collect_episode(SHORT_MERGE, 11, CollectConfig(counterfactual=1, candidate_share=0.5))
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        CollectConfig(candidate_share=1.5)
+
+    def refuse(world):
+        raise AssertionError("asked for candidates at share 0")
+
+    config = CollectConfig(counterfactual=2, branch_every=20)
+    with_source = stack_samples(collect_episode(SHORT_MERGE, 11, config, refuse)[0], config.max_agents)
+    without = stack_samples(collect_episode(SHORT_MERGE, 11, config)[0], config.max_agents)
+    assert all(with_source[k].tobytes() == without[k].tobytes() for k in without)

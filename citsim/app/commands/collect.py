@@ -21,6 +21,7 @@ from envs.collect import CollectConfig, collect_episode, stack_samples
 from envs.dataset import DatasetWriter, sample_fields
 from envs.labels import LABEL_RULES
 from envs.scenarios import Scenario, load_scenario
+from planners.candidates import candidate_plans
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -45,13 +46,17 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="maneuver label rule (default: cue; cslstm: CS-LSTM's and PiP's)")
     parser.add_argument("--history-noise-m", type=non_negative_number, default=0.0,
                         help="sensor noise: N(0, this) metres on the other vehicles' history positions (default: 0)")
+    parser.add_argument("--candidate-share", type=non_negative_number, default=0.0, metavar="P",
+                        help="share of the counterfactual branches that follow one of the planner's candidates "
+                             "(lane keep/change at IDM speed targets, braking, lean) instead of a random plan "
+                             "(default: 0)")
     parser.add_argument("--workers", type=integer(1), default=1)
     parser.add_argument("--json", action="store_true", help="print the collection report as JSON")
 
 
 def _one(job: tuple[Scenario, int, CollectConfig]):
     scenario, seed, config = job
-    samples, spreads, crashed = collect_episode(scenario, seed, config)
+    samples, spreads, crashed = collect_episode(scenario, seed, config, candidate_plans)
     return stack_samples(samples, config.max_agents), spreads, crashed
 
 
@@ -77,7 +82,7 @@ def main(args: argparse.Namespace) -> int:
     config = CollectConfig(max_agents=args.max_agents, area_ahead_m=args.area_m, area_behind_m=args.area_m,
                            area_lateral_m=args.area_lateral_m, stride=args.stride, counterfactual=args.counterfactual,
                            branch_every=args.branch_every, labels=args.labels,
-                           history_noise_m=args.history_noise_m)
+                           history_noise_m=args.history_noise_m, candidate_share=args.candidate_share)
     seeds = list(range(args.seed, args.seed + args.episodes))
     metadata = {"scenario": scenario.name, "seeds": [seeds[0], seeds[-1]], "config": config.__dict__,
                 "area": dataclasses.asdict(config.area),
