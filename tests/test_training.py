@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -218,3 +219,58 @@ def test_lateral_weights_balance_the_rare_classes():
     np.testing.assert_allclose(lateral_weights(prior, 0.0).numpy(), [1.0] * 3)  # PiP's unweighted loss
     half = lateral_weights(np.array([0.95, 0.05, 0.0]), 0.5).numpy()
     assert half[2] == 0.0 and (half * [0.95, 0.05, 0.0]).sum() == pytest.approx(1.0)
+
+
+def _truth(future, lateral):
+    from citsim.training.data import Truth
+
+    n = len(future)
+    return Truth(future=future, future_mask=torch.ones(n, 25, dtype=torch.bool), lateral=lateral,
+                 longitudinal=torch.zeros(n, dtype=torch.long))
+
+
+def test_counterfactual_loss_scores_the_change_between_branches_not_the_shared_error():
+    from citsim.training.losses import counterfactual_loss, mse_loss
+
+    gen = torch.Generator().manual_seed(0)
+    keys = torch.tensor([0, 1, 0, 2, 1, 0])  # vehicle-in-state keys: rows 0, 2, 5 one vehicle in three branches
+    future = torch.randn(6, 25, 2, generator=gen) * 5
+    shared_error = torch.randn(3, 25, 2, generator=gen) * 3  # what the history alone gets wrong, per key
+    mean = torch.randn(1, 6, 6, 25, 2, generator=gen)
+    lateral = torch.tensor([0, 1, 2, 0, 1, 0])
+    truth = _truth(future, lateral)
+    picked = future + shared_error[keys]  # the true maneuver's mode: right change, shared error
+    mean[0, torch.arange(6), lateral * 2] = picked
+    out = {"mean": mean, "sigma": torch.ones(1, 6, 6, 25, 2), "rho": torch.zeros(1, 6, 6, 25)}
+    assert counterfactual_loss(out, truth, keys).item() == pytest.approx(0.0, abs=1e-9)
+    assert mse_loss(out, truth).item() > 1.0
+    mean[0, 2, lateral[2] * 2] += 1.0  # row 2's change against rows 0 and 5: each pair (0, 2), (2, 5) is off by (1, 1)
+    expected = (2 * 2.0) / 3  # 3 pairs (0, 2), (2, 5), (1, 4); squared error 2 m^2 per frame in two of them
+    assert counterfactual_loss(out, truth, keys).item() == pytest.approx(expected, rel=1e-6)
+    assert counterfactual_loss(out, truth, torch.arange(6)).item() == 0.0  # no pair, no loss
+
+
+def test_grouped_order_keeps_each_branching_state_together():
+    from citsim.training.data import grouped_order, state_keys
+
+    arrays = {"source": np.array([0, 0, 0, 1, 1, 0, 1]), "group": np.array([5, 7, 5, 5, 5, 7, 9]),
+              "agent_id": np.array([[0, 3], [0, 3], [0, 3], [0, 3], [0, 4], [0, 3], [0, 3]])}
+    order = grouped_order(arrays, np.random.default_rng(1))
+    assert sorted(order) == list(range(7))
+    states = [(arrays["source"][i], arrays["group"][i]) for i in order]
+    runs = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
+    assert len(runs) == len(set(runs)) == 4  # every state's samples sit next to each other
+    batch = SimpleNamespace(target_scene=torch.arange(7), target_agent=torch.ones(7, dtype=torch.long))
+    keys = state_keys(arrays, np.arange(7), batch).numpy()
+    assert keys[0] == keys[2] and keys[1] == keys[5]  # same vehicle, same state (file 0, group 5 / 7)
+    assert len({keys[0], keys[3], keys[4], keys[1], keys[6]}) == 5  # another file, vehicle or state
+
+
+def test_training_with_the_counterfactual_loss_runs_and_records_it(data, tmp_path):
+    cfg = load_config(write_config(tmp_path / "c.toml", "cit", mse_epochs=1, nll_epochs=1,
+                                   counterfactual_weight=0.25))
+    assert cfg.train.counterfactual_weight == 0.25
+    summary = loop.train(cfg, data / "train.citsim", data / "val.citsim", tmp_path / "run", progress=False)
+    assert summary["epochs_done"] == 2
+    _, _, config = load_model(tmp_path / "run")
+    assert config["train"]["counterfactual_weight"] == 0.25

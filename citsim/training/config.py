@@ -40,6 +40,7 @@ class TrainSettings:
     branches: bool = True  # train on counterfactual branch samples too (False: factual only)
     crashed: bool = False  # train on the vehicles that crash too (highway-env's crashed vehicles are erratic)
     lateral_balance: float = 0.0  # lateral cross-entropy class weights: frequency ** -this (0: none, 1: balanced)
+    counterfactual_weight: float = 0.0  # weight of the branch-difference loss (losses.counterfactual_loss; 0: off)
 
 
 @dataclass(frozen=True)

@@ -110,6 +110,24 @@ def make_batch(arrays: dict[str, np.ndarray], idx: np.ndarray, rough: np.ndarray
     return inp, truth
 
 
+def state_keys(arrays: dict[str, np.ndarray], idx: np.ndarray, inp: ModelInput) -> torch.Tensor:
+    """(T,) keys of the targets of the batch ``make_batch(arrays, idx, ...)`` made as ``inp``: equal for one
+    vehicle in samples of one branching state (same file and ``group``: the branches and the factual
+    sample share a history)."""
+    sample, agent = idx[inp.target_scene.numpy()], inp.target_agent.numpy()
+    rows = np.stack([arrays["source"][sample], arrays["group"][sample], arrays["agent_id"][sample, agent]], 1)
+    return torch.from_numpy(np.unique(rows, axis=0, return_inverse=True)[1].reshape(-1).astype(np.int64))
+
+
+def grouped_order(arrays: dict[str, np.ndarray], rng: np.random.Generator) -> np.ndarray:
+    """A random order of the samples that keeps each branching state's samples next to each other (the states
+    in random order, each state's samples in random order), so that batches hold branches side by side."""
+    _, state = np.unique(np.stack([arrays["source"], arrays["group"]], 1), axis=0, return_inverse=True)
+    state = state.reshape(-1)
+    rank = rng.permutation(state.max() + 1)[state]
+    return np.lexsort((rng.random(len(state)), rank))
+
+
 def sample_scene(arrays: dict[str, np.ndarray], i: int) -> Scene:
     """Sample ``i`` as the Scene a planner would have seen (its occupied agent slots)."""
     present = arrays["agent_mask"][i]

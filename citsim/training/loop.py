@@ -37,8 +37,8 @@ from citsim.models.checkpoint import CheckpointError, load_model, read_tensors, 
 from citsim.models.network import ConditionalNet
 from citsim.provenance import sha256_bytes
 from citsim.training.config import TrainConfig, TrainSettings
-from citsim.training.data import lateral_prior, load_samples, make_batch
-from citsim.training.losses import lateral_weights, mse_loss, nll_loss
+from citsim.training.data import grouped_order, lateral_prior, load_samples, make_batch, state_keys
+from citsim.training.losses import counterfactual_loss, lateral_weights, mse_loss, nll_loss
 from envs import fileio
 from envs.dataset import DatasetReader
 
@@ -130,10 +130,15 @@ def train_epoch(net, opt, arrays, cfg: TrainConfig, epoch: int, phase: str, prog
     s = cfg.train
     rng = np.random.default_rng([s.seed, epoch])
     n = len(arrays["origin"])
-    order = rng.permutation(n)
+    order = grouped_order(arrays, rng) if s.counterfactual_weight else rng.permutation(n)
     rough = rng.random(n) < s.rough_prob
     weight = lateral_weights(lateral_prior(arrays), s.lateral_balance) if s.lateral_balance else None
-    loss_fn = mse_loss if phase == "mse" else (lambda out, truth: nll_loss(out, truth, weight))  # noqa: E731
+
+    def loss_fn(out, truth, idx, inp):
+        loss = mse_loss(out, truth) if phase == "mse" else nll_loss(out, truth, weight)
+        if s.counterfactual_weight:
+            loss = loss + s.counterfactual_weight * counterfactual_loss(out, truth, state_keys(arrays, idx, inp))
+        return loss
     net.train()
     total, steps = 0.0, 0
     bar = tqdm(range(0, n, s.batch_size), desc=f"epoch {epoch + 1} {phase}", unit="batch", file=sys.stderr,
@@ -143,7 +148,7 @@ def train_epoch(net, opt, arrays, cfg: TrainConfig, epoch: int, phase: str, prog
         inp, truth = make_batch(arrays, idx, rough[idx])
         if len(inp.target_scene) == 0:
             continue
-        loss = loss_fn(net(inp), truth)
+        loss = loss_fn(net(inp), truth, idx, inp)
         if not torch.isfinite(loss):
             raise TrainingDiverged(f"epoch {epoch + 1}: the {phase} loss became {loss.item()} (training diverged); "
                                    f"lower [train] learning_rate or grad_clip and use a new --out folder")

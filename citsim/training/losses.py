@@ -40,6 +40,24 @@ def lateral_weights(prior: np.ndarray, balance: float) -> torch.Tensor:
     return torch.as_tensor(weights / (prior * weights).sum(), dtype=torch.float32)
 
 
+def counterfactual_loss(out: dict[str, torch.Tensor], truth: Truth, state_key: torch.Tensor) -> torch.Tensor:
+    """Mean squared error (m^2 per frame) of the predicted change of a target between two samples of one
+    branching state against its true change: every consecutive pair of rows with one ``state_key`` (T,)
+    (``data.state_keys``: one vehicle in one state). The history is the same in both, so whatever the
+    prediction gets wrong from the history alone cancels, and what is left is the response to the ego's
+    plan. 0 without such pairs.
+    """
+    order = torch.argsort(state_key, stable=True)
+    key = state_key[order]
+    pair = torch.nonzero(key[1:] == key[:-1])[:, 0]
+    if len(pair) == 0:
+        return out["mean"].sum() * 0.0
+    first, second = order[pair], order[pair + 1]
+    mean = true_mode(out, truth)["mean"]
+    error = (mean[first] - mean[second]) - (truth.future[first] - truth.future[second])
+    return (error ** 2).sum(-1).mean()
+
+
 def nll_loss(out: dict[str, torch.Tensor], truth: Truth, lateral_weight: torch.Tensor | None = None) -> torch.Tensor:
     """NLL (nats per frame) of the truth under the true maneuver, plus both maneuver cross-entropies.
 
