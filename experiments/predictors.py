@@ -244,6 +244,9 @@ def main() -> int:
     parser.add_argument("--plans", choices=("both", "rough", "full"), default="both")
     parser.add_argument("--by-model", action="store_true",
                         help="table: one row per model over the split's scenarios (the variants' comparison)")
+    parser.add_argument("--add", action="store_true",
+                        help="eval: add these models to the split's existing results instead of starting them over "
+                             "(a model read once on test is not read again for another one's sake)")
     parser.add_argument("--tag", default="", help="eval/table/ship: suffix of the results files (several evaluations of one split)")
     args = parser.parse_args()
     if args.step == "collect":
@@ -272,12 +275,17 @@ def main() -> int:
     models = ["cv", *(SHIPPED if args.shipped else args.models)]
     modes = {"both": (False, True), "rough": (True,), "full": (False,)}[args.plans]
     results = []
+    if args.add:  # keep the other models' rows of the split's results; these models' rows are replaced
+        models = models[1:]
+        results = [r for r in json.loads((RESULTS / f"{stem}.json").read_text()) if r["model"] not in models]
     for scenario in scenarios(args.split):
         for model in models:
             for rough in modes:
                 r = evaluate(model, checkpoint(model, args.shipped), [str(data_file(args.split, scenario))], rough)
                 results.append({**r, "scenario": scenario, "held_out": scenario in HELD_OUT})
                 print(f"{args.split} {scenario} {model} {r['plan']}: RMSE 5 s {r['rmse_m'][-1]:.2f}", file=sys.stderr)
+    model_order = {m: i for i, m in enumerate(dict.fromkeys(r["model"] for r in results))}
+    results.sort(key=lambda r: (scenarios(args.split).index(r["scenario"]), model_order[r["model"]], r["plan"]))
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{stem}.json").write_text(json.dumps(results, indent=2) + "\n")
     tables = [f"## {s}{' (held out of training)' if s in HELD_OUT else ''}\n\n"
