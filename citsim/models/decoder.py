@@ -20,8 +20,10 @@ step emits ``frames_per_step`` frames (default 5: one step per second,
 5 Hz outputs; 1 = one step per frame as in CS-LSTM/PiP). With 9 plans x 20
 targets x 6 modes = 1080 sequences, 25 steps of a 128-unit LSTM alone cost
 about 90 ms on this CPU, 5 steps fit the planner's budget. The gates are
-reordered (i, f, o, g) and laid out gate-major for the steps, so one sigmoid
-call covers the three sigmoid gates and every gate is one contiguous block.
+reordered (i, f, o, g) and laid out gate-major for the steps, so that every
+gate is one contiguous block, and the cell gate's weights are doubled for the
+steps, so that one sigmoid call covers all four gates: tanh(x) = 2 sigmoid(2 x)
+- 1 (the cell's tanh too; torch's tanh took 3x a sigmoid's time on this CPU).
 """
 
 from __future__ import annotations
@@ -61,10 +63,12 @@ class ManeuverDecoder(nn.Module):
         self.register_buffer("codes", mode_codes(), persistent=False)
         times = torch.arange(1, FUTURE_FRAMES + 1, dtype=torch.float32) * FRAME_DT
         self.register_buffer("step_order", torch.tensor([0, 1, 3, 2]), persistent=False)
+        self.register_buffer("step_scale", torch.tensor([1.0, 1.0, 1.0, 2.0])[:, None, None], persistent=False)
         self.register_buffer("sigma_floor", (MIN_SIGMA + sigma_floor_growth * times)[:, None], persistent=False)
 
     def _run_lstm(self, gates_in: torch.Tensor, w_hidden: torch.Tensor) -> torch.Tensor:
-        """(4, B, H) constant input gates and (4, H, H) hidden weights, gates i, f, o, g -> states (steps, B, H).
+        """(4, B, H) constant input gates and (4, H, H) hidden weights, gates i, f, o, 2 g (the cell gate doubled,
+        ``step_scale``) -> states (steps, B, H).
 
         Gate-major, so that every gate is one contiguous block: elementwise kernels on the column slices of a
         (B, 4H) matrix ran 3x slower here. (Writing into preallocated buffers in place saved another 6 % of
@@ -74,9 +78,10 @@ class ManeuverDecoder(nn.Module):
         states = []
         for _ in range(self.steps):
             gates = gates_in if h is None else torch.baddbmm(gates_in, h.expand(4, -1, -1), w_hidden)  # h_0 = 0
-            act, g = torch.sigmoid(gates[:3]), torch.tanh(gates[3])
+            act = torch.sigmoid(gates)
+            g = act[3] * 2 - 1  # tanh of the cell gate
             c = act[0] * g if c is None else torch.addcmul(act[0] * g, act[1], c)
-            h = act[2] * torch.tanh(c)
+            h = act[2] * (torch.sigmoid(c * 2) * 2 - 1)
             states.append(h)
         return torch.stack(states)
 
@@ -86,14 +91,13 @@ class ManeuverDecoder(nn.Module):
         lat = torch.log_softmax(self.lateral(z), -1)
         lon = torch.log_softmax(self.longitudinal(z), -1)
         mode_logp = (lat[:, :, None] + lon[:, None, :]).reshape(b, NUM_MODES)
-        order = self.step_order  # stored gates i, f, g, o -> i, f, o, g
 
-        def gate_major(x: torch.Tensor) -> torch.Tensor:  # (N, 4H) -> (4, N, H)
-            return x.view(x.shape[0], 4, -1).transpose(0, 1)[order]
+        def gate_major(x: torch.Tensor) -> torch.Tensor:  # (N, 4H) stored i, f, g, o -> (4, N, H) i, f, o, 2 g
+            return x.view(x.shape[0], 4, -1).transpose(0, 1)[self.step_order] * self.step_scale
 
         gates = (gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))[:, :, None]
                  + gate_major(F.linear(self.codes, self.gates_code.weight))[:, None])  # (4, B, 6, H)
-        w_hidden = self.gates_hidden.view(self.hidden, 4, -1).transpose(0, 1)[order]  # (4, H, H)
+        w_hidden = gate_major(self.gates_hidden)  # (4, H, H)
         h = self._run_lstm(gates.flatten(1, 2), w_hidden)  # (steps, B*6, H)
         o = self.out(h).view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
         o = o.permute(4, 1, 2, 0, 3).reshape(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)  # contiguous per parameter
