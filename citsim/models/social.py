@@ -69,17 +69,20 @@ class SocialPooling(nn.Module):
         row, col = cell // GRID_COLS, cell % GRID_COLS  # (T,)
         (r1, _), (r2, _) = self.conv1.padding, self.conv2.padding  # "same" convolutions: kernel 2 r + 1
         reach = r1 + r2  # how far from the vector's cell the second convolution's output changes
-        span = 2 * (reach + r2) + 1  # the first convolution's output the second one reads there
-        # the first convolution: its bias everywhere plus the flipped kernel times the vector around its cell
+        # the first convolution's maps less the empty grid's: nonzero only on the grid cells the vector reaches
         impulse = torch.einsum("oiuv,kti->ktouv", self.conv1.weight, vector).flip(3, 4)  # (K, T, D, 2 r1 + 1, ..)
-        window = self.conv1.bias[:, None, None].repeat(k, t, 1, span, span)
-        centre = slice(reach + r2 - r1, reach + r2 + r1 + 1)
-        window[..., centre, centre] += impulse
-        offsets = torch.arange(span) - (reach + r2)
-        rows, cols = row[:, None] + offsets, col[:, None] + offsets  # (T, span) grid cells of the window
+        offsets = torch.arange(2 * r1 + 1) - r1
+        rows, cols = row[:, None] + offsets, col[:, None] + offsets  # (T, 2 r1 + 1) grid cells it reaches
         on_grid = ((rows >= 0) & (rows < GRID_ROWS))[:, :, None] & ((cols >= 0) & (cols < GRID_COLS))[:, None, :]
-        window = leaky(window) * on_grid[:, None]  # the second convolution's zero padding off the grid
-        near = F.conv2d(window.flatten(0, 1), self.conv2.weight, self.conv2.bias)  # (K T, D, 2 reach + 1, ..)
+        bias = self.conv1.bias[:, None, None]
+        delta = (leaky(bias + impulse) - leaky(bias)) * on_grid[:, None]
+        # ... and what that adds to the second convolution's output around the vector's cell, as one product with
+        # the kernel laid out as a matrix: the output cell 2 reach - s (s = 0 .. 2 reach, the window's cells in
+        # reverse) reads the cell c (0 .. 2 r1) through tap s + c - 2 r1 (zero out of the kernel's range)
+        padded = F.pad(self.conv2.weight, (2 * r1,) * 4)
+        full = padded.unfold(2, 2 * r1 + 1, 1).unfold(3, 2 * r1 + 1, 1)  # (D, D1, s rows, s cols, c rows, c cols)
+        full = full.permute(1, 4, 5, 0, 2, 3).reshape(delta[0, 0].numel(), -1)
+        added = (delta.flatten(2) @ full).view(k, t, -1, (2 * reach + 1) ** 2)  # (K, T, D, window cells reversed)
         # the empty grid's maps, with the pooled rows around the vector recomputed from its neighbourhood
         empty = leaky(self.conv1.bias)[None, :, None, None].expand(1, -1, GRID_ROWS, GRID_COLS)
         far = self.conv2(empty)[0]  # (D, R, C)
@@ -90,15 +93,15 @@ class SocialPooling(nn.Module):
         band = band.transpose(0, 1).masked_fill((local >= GRID_ROWS)[:, None, :, None], -torch.inf)  # past the end
         band = F.pad(band, (reach, reach, reach, reach))  # (T, D, G rows + 2 reach, C + 2 reach)
         width = band.shape[-1]
-        around = torch.arange(2 * reach + 1)
+        around = torch.arange(2 * reach, -1, -1)  # the window's cells in reverse, as ``added`` holds them
         at_rows = (row - first * rows_per)[:, None] + around  # the window's rows in ``band`` (margin included)
         at = (at_rows[:, :, None] * width + (col[:, None] + around)[:, None, :]).flatten(1)  # (T, window cells)
         past = (row[:, None] - reach + around >= GRID_ROWS)[:, :, None].expand(-1, -1, around.shape[0]).flatten(1)
         at = at.masked_fill(past, 0)  # window cells past the last row go to the margin, which is cut off
         maps = band.flatten(2).expand(k, -1, -1, -1).clone()
-        maps.scatter_(3, at[None, :, None].expand(k, -1, maps.shape[2], -1), near.view(k, t, near.shape[1], -1))
-        maps = leaky(maps.view(k, *band.shape)[..., reach:-reach, reach:-reach])
-        changed = maps.view(k, t, -1, groups, rows_per, GRID_COLS).amax(4).flatten(3)  # (K, T, D, G C)
+        maps.scatter_add_(3, at[None, :, None].expand(k, -1, maps.shape[2], -1), added)
+        maps = maps.view(k, *band.shape)[..., reach:-reach, reach:-reach]
+        changed = leaky(maps.reshape(k, t, -1, groups, rows_per, GRID_COLS).amax(4).flatten(3))  # (K, T, D, G C)
         at_groups = first[:, None] * GRID_COLS + torch.arange(groups * GRID_COLS)
         return self._pool(leaky(far)[None])[0].flatten(1), changed, at_groups
 
