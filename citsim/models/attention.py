@@ -77,16 +77,21 @@ class DomainTransform(nn.Module):
         q = self._split(self.q(query[0]))  # (T, heads, Lq, d)
         q = q * q.shape[-1] ** -0.5
         k_shared, v_shared = self._split(self.k(shared)), self._split(self.v(shared))  # (T, heads, L, d)
-        k_changed, v_changed = self._split(self.k(changed)), self._split(self.v(changed))  # (K, T, heads, n, d)
+        plans, targets, n = changed.shape[:3]
+        by_target = changed.transpose(0, 1)  # (T, K, n, in_dim): each target's plans in one product
+        k_changed = self._split(self.k(by_target)).transpose(1, 2).reshape(targets, self.heads, plans * n, -1)
+        v_changed = self._split(self.v(by_target)).transpose(1, 2)  # (T, heads, K, n, d)
         scores = torch.matmul(q, k_shared.transpose(-1, -2))  # (T, heads, Lq, L)
         scores = scores.scatter(-1, at[:, None, None].expand(-1, *scores.shape[1:3], -1), -torch.inf)  # replaced
         top = scores.amax(-1, keepdim=True).clamp(min=torch.finfo(scores.dtype).min)  # finite if all replaced
         weights = torch.exp(scores - top)
-        num, den = torch.matmul(weights, v_shared), weights.sum(-1, keepdim=True)
-        own = torch.matmul(q, k_changed.transpose(-1, -2))  # (K, T, heads, Lq, n)
-        common = torch.maximum(own.amax(-1, keepdim=True), top)
-        own_weights = torch.exp(own - common)
+        num, den = torch.matmul(weights, v_shared), weights.sum(-1)  # (T, heads, Lq, d), (T, heads, Lq)
+        own = torch.matmul(k_changed, q.transpose(-1, -2)).unflatten(2, (plans, n))  # (T, heads, K, n, Lq)
+        top = top.transpose(-1, -2)  # (T, heads, 1, Lq)
+        common = torch.maximum(own.amax(-2), top)  # (T, heads, K, Lq)
+        own_weights = torch.exp(own - common[..., None, :])
         rescale = torch.exp(top - common)
-        attended = (num * rescale + torch.matmul(own_weights, v_changed)) / (den * rescale
-                                                                               + own_weights.sum(-1, keepdim=True))
-        return self._merge(attended)
+        scale = 1 / (den[:, :, None] * rescale + own_weights.sum(-2))  # one over the softmax's denominator
+        attended = torch.addcmul(torch.matmul(own_weights.transpose(-1, -2), v_changed) * scale[..., None],
+                                 num[:, :, None], (rescale * scale)[..., None])  # (T, heads, K, Lq, d)
+        return self._merge(attended.permute(2, 0, 1, 3, 4))
