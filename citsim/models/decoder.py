@@ -76,14 +76,14 @@ class ManeuverDecoder(nn.Module):
         (B, 4H) matrix ran 3x slower here. (Writing into preallocated buffers in place saved another 6 % of
         the loop, but autograd cannot train through that.)
         """
-        h = c = None
+        h = cell = None  # cell: twice the LSTM's cell state c, so that tanh(c) = 2 sigmoid(cell) - 1
         states = []
         for _ in range(self.steps):
             gates = gates_in if h is None else torch.baddbmm(gates_in, h.expand(4, -1, -1), w_hidden)  # h_0 = 0
             act = torch.sigmoid(gates)
-            g = act[3] * 2 - 1  # tanh of the cell gate
-            c = act[0] * g if c is None else torch.addcmul(act[0] * g, act[1], c)
-            h = act[2] * (torch.sigmoid(c * 2) * 2 - 1)
+            added = torch.addcmul(act[0] * -2, act[0], act[3], value=4)  # 2 i tanh(g) = 2 i (2 sigmoid(2 g) - 1)
+            cell = added if cell is None else torch.addcmul(added, act[1], cell)
+            h = act[2] * (torch.sigmoid(cell) * 2 - 1)
             states.append(h)
         return self.out(torch.stack(states))
 
