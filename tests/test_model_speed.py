@@ -106,6 +106,20 @@ def test_attention_over_shared_tokens_equals_attention_over_every_plans_tokens(c
         torch.testing.assert_close(attend.shared_keys(other, shared, changed, at), attend(other, tokens), **TOL)
 
 
+def test_attention_over_shared_keys_stays_finite_when_one_plan_scores_far_above_the_rest():
+    """Scores hundreds apart (exp would overflow or vanish without the common maximum) give the softmax's
+    weights still: each plan's own keys far above the shared ones for some plans, far below for others."""
+    attend = randomised(lambda: DomainTransform(5, 8, 2, 4), 6)
+    k, t, length, n = 3, 4, 9, 3
+    shared, other = torch.randn(t, length, 5), torch.randn(1, t, 7, 5)
+    changed = torch.randn(k, t, n, 5) * torch.tensor([100.0, 1.0, -100.0])[:, None, None, None]
+    at = torch.stack([torch.randperm(length)[:n] for _ in range(t)])
+    with torch.inference_mode():
+        got = attend.shared_keys(other, shared, changed, at)
+        assert torch.isfinite(got).all()
+        torch.testing.assert_close(got, attend(other, place(shared, changed, at, 2)), **TOL)
+
+
 def test_fusion_of_placed_vectors_equals_the_dense_convolutions():
     """Vectors sharing cells, at the grid's edges and off it, in several grids."""
     fusion = randomised(lambda: FusionFCN(6), 4)
