@@ -24,8 +24,10 @@ reordered (i, f, o, g) and laid out gate-major for the steps, so that every
 gate is one contiguous block, and the cell gate's weights are doubled for the
 steps, so that one sigmoid call covers all four gates: tanh(x) = 2 sigmoid(2 x)
 - 1 (the cell's tanh too; torch's tanh took 3x a sigmoid's time on this CPU).
-The modes run one after another, each a sixth of the rows, so that a step's
-gates stay in the cache (5-10 % less time for the LSTM than all rows at once).
+With ``modes_apart`` (the conditional models, whose K x T rows are many) the
+modes run one after another, each a sixth of the rows, so that a step's gates
+stay in the cache (5-10 % less time for the LSTM than all rows at once); a
+marginal model's T rows run at once (six times the operations cost more there).
 """
 
 from __future__ import annotations
@@ -50,8 +52,10 @@ def mode_codes() -> torch.Tensor:
 
 
 class ManeuverDecoder(nn.Module):
-    def __init__(self, in_dim: int, hidden: int = 128, frames_per_step: int = 5, sigma_floor_growth: float = 0.0):
+    def __init__(self, in_dim: int, hidden: int = 128, frames_per_step: int = 5, sigma_floor_growth: float = 0.0,
+                 modes_apart: bool = False):
         super().__init__()
+        self.modes_apart = modes_apart
         if FUTURE_FRAMES % frames_per_step:
             raise ValueError(f"frames_per_step {frames_per_step} does not divide {FUTURE_FRAMES} frames")
         self.hidden = hidden
@@ -100,7 +104,10 @@ class ManeuverDecoder(nn.Module):
         gates = gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))  # (4, B, H)
         code_gates = gate_major(F.linear(self.codes, self.gates_code.weight))  # (4, 6, H)
         w_hidden = gate_major(self.gates_hidden)  # (4, H, H)
-        o = torch.stack([self._run_lstm(gates + code_gates[:, m, None], w_hidden) for m in range(NUM_MODES)], 2)
+        if self.modes_apart:  # (steps, B, 6, frames_per_step * 5)
+            o = torch.stack([self._run_lstm(gates + code_gates[:, m, None], w_hidden) for m in range(NUM_MODES)], 2)
+        else:
+            o = self._run_lstm((gates[:, :, None] + code_gates[:, None]).flatten(1, 2), w_hidden)
         o = o.view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
         o = o.permute(4, 1, 2, 0, 3).reshape(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)  # contiguous per parameter
         step = o[:2] + (velocity * FRAME_DT).T[:, :, None, None]

@@ -141,7 +141,7 @@ class ConditionalNet(nn.Module):
         self.intention = nn.Linear(z_size, s.intention_dim)
         self.fusion = FusionFCN(s.intention_dim) if s.use_fusion else None
         self.decoder = ManeuverDecoder(s.intention_dim * (2 if s.use_fusion else 1), s.dec_hidden, s.frames_per_step,
-                                       s.sigma_floor_growth)
+                                       s.sigma_floor_growth, modes_apart=s.conditional)
 
     def _with_channel(self, graph: torch.Tensor, channel: nn.Linear | None, xi: torch.Tensor) -> torch.Tensor:
         if channel is None:
