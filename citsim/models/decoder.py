@@ -20,8 +20,14 @@ step emits ``frames_per_step`` frames (default 5: one step per second,
 5 Hz outputs; 1 = one step per frame as in CS-LSTM/PiP). With 9 plans x 20
 targets x 6 modes = 1080 sequences, 25 steps of a 128-unit LSTM alone cost
 about 90 ms on this CPU, 5 steps fit the planner's budget. The gates are
-reordered (i, f, o, g) and laid out gate-major for the steps, so one sigmoid
-call covers the three sigmoid gates and every gate is one contiguous block.
+reordered (i, f, o, g) and laid out gate-major for the steps, so that every
+gate is one contiguous block, and the cell gate's weights are doubled for the
+steps, so that one sigmoid call covers all four gates: tanh(x) = 2 sigmoid(2 x)
+- 1 (the cell's tanh too; torch's tanh took 3x a sigmoid's time on this CPU).
+With ``modes_apart`` (the conditional models, whose K x T rows are many) the
+modes run one after another, each a sixth of the rows, so that a step's gates
+stay in the cache (5-10 % less time for the LSTM than all rows at once); a
+marginal model's T rows run at once (six times the operations cost more there).
 """
 
 from __future__ import annotations
@@ -46,8 +52,10 @@ def mode_codes() -> torch.Tensor:
 
 
 class ManeuverDecoder(nn.Module):
-    def __init__(self, in_dim: int, hidden: int = 128, frames_per_step: int = 5, sigma_floor_growth: float = 0.0):
+    def __init__(self, in_dim: int, hidden: int = 128, frames_per_step: int = 5, sigma_floor_growth: float = 0.0,
+                 modes_apart: bool = False):
         super().__init__()
+        self.modes_apart = modes_apart
         if FUTURE_FRAMES % frames_per_step:
             raise ValueError(f"frames_per_step {frames_per_step} does not divide {FUTURE_FRAMES} frames")
         self.hidden = hidden
@@ -61,24 +69,27 @@ class ManeuverDecoder(nn.Module):
         self.register_buffer("codes", mode_codes(), persistent=False)
         times = torch.arange(1, FUTURE_FRAMES + 1, dtype=torch.float32) * FRAME_DT
         self.register_buffer("step_order", torch.tensor([0, 1, 3, 2]), persistent=False)
+        self.register_buffer("step_scale", torch.tensor([1.0, 1.0, 1.0, 2.0])[:, None, None], persistent=False)
         self.register_buffer("sigma_floor", (MIN_SIGMA + sigma_floor_growth * times)[:, None], persistent=False)
 
     def _run_lstm(self, gates_in: torch.Tensor, w_hidden: torch.Tensor) -> torch.Tensor:
-        """(4, B, H) constant input gates and (4, H, H) hidden weights, gates i, f, o, g -> states (steps, B, H).
+        """(4, B, H) constant input gates and (4, H, H) hidden weights, gates i, f, o, 2 g (the cell gate doubled,
+        ``step_scale``) -> the output layer on the states (steps, B, frames_per_step * 5).
 
         Gate-major, so that every gate is one contiguous block: elementwise kernels on the column slices of a
         (B, 4H) matrix ran 3x slower here. (Writing into preallocated buffers in place saved another 6 % of
         the loop, but autograd cannot train through that.)
         """
-        h = c = None
+        h = cell = None  # cell: twice the LSTM's cell state c, so that tanh(c) = 2 sigmoid(cell) - 1
         states = []
         for _ in range(self.steps):
             gates = gates_in if h is None else torch.baddbmm(gates_in, h.expand(4, -1, -1), w_hidden)  # h_0 = 0
-            act, g = torch.sigmoid(gates[:3]), torch.tanh(gates[3])
-            c = act[0] * g if c is None else torch.addcmul(act[0] * g, act[1], c)
-            h = act[2] * torch.tanh(c)
+            act = torch.sigmoid(gates)
+            added = torch.addcmul(act[0] * -2, act[0], act[3], value=4)  # 2 i tanh(g) = 2 i (2 sigmoid(2 g) - 1)
+            cell = added if cell is None else torch.addcmul(added, act[1], cell)
+            h = act[2] * (torch.sigmoid(cell) * 2 - 1)
             states.append(h)
-        return torch.stack(states)
+        return self.out(torch.stack(states))
 
     def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
         """z (B, in_dim); position, velocity (B, 2) now -> mean (B, 6, 25, 2), sigma, rho, mode_logp (B, 6)."""
@@ -86,16 +97,18 @@ class ManeuverDecoder(nn.Module):
         lat = torch.log_softmax(self.lateral(z), -1)
         lon = torch.log_softmax(self.longitudinal(z), -1)
         mode_logp = (lat[:, :, None] + lon[:, None, :]).reshape(b, NUM_MODES)
-        order = self.step_order  # stored gates i, f, g, o -> i, f, o, g
 
-        def gate_major(x: torch.Tensor) -> torch.Tensor:  # (N, 4H) -> (4, N, H)
-            return x.view(x.shape[0], 4, -1).transpose(0, 1)[order]
+        def gate_major(x: torch.Tensor) -> torch.Tensor:  # (N, 4H) stored i, f, g, o -> (4, N, H) i, f, o, 2 g
+            return x.view(x.shape[0], 4, -1).transpose(0, 1)[self.step_order] * self.step_scale
 
-        gates = (gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))[:, :, None]
-                 + gate_major(F.linear(self.codes, self.gates_code.weight))[:, None])  # (4, B, 6, H)
-        w_hidden = self.gates_hidden.view(self.hidden, 4, -1).transpose(0, 1)[order]  # (4, H, H)
-        h = self._run_lstm(gates.flatten(1, 2), w_hidden)  # (steps, B*6, H)
-        o = self.out(h).view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
+        gates = gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))  # (4, B, H)
+        code_gates = gate_major(F.linear(self.codes, self.gates_code.weight))  # (4, 6, H)
+        w_hidden = gate_major(self.gates_hidden)  # (4, H, H)
+        if self.modes_apart:  # (steps, B, 6, frames_per_step * 5)
+            o = torch.stack([self._run_lstm(gates + code_gates[:, m, None], w_hidden) for m in range(NUM_MODES)], 2)
+        else:
+            o = self._run_lstm((gates[:, :, None] + code_gates[:, None]).flatten(1, 2), w_hidden)
+        o = o.view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
         o = o.permute(4, 1, 2, 0, 3).reshape(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)  # contiguous per parameter
         step = o[:2] + (velocity * FRAME_DT).T[:, :, None, None]
         mean = position.T[:, :, None, None] + torch.cumsum(step, dim=3)
