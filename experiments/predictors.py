@@ -276,6 +276,8 @@ def main() -> int:
     modes = {"both": (False, True), "rough": (True,), "full": (False,)}[args.plans]
     results = []
     if args.add:  # keep the other models' rows of the split's results; these models' rows are replaced
+        if not (RESULTS / f"{stem}.json").is_file():
+            sys.exit(f"eval --add: {RESULTS / stem}.json does not exist yet; run the eval without --add first")
         models = models[1:]
         results = [r for r in json.loads((RESULTS / f"{stem}.json").read_text()) if r["model"] not in models]
     for scenario in scenarios(args.split):
