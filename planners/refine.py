@@ -30,8 +30,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-import osqp
 import scipy.sparse as sp
+from osqp import ext_builtin as osqp_c
 
 from envs.plan import ROUGH_FRAME_INDEX, densify, PLAN_TIMES
 from envs.scene import FRAME_DT, FUTURE_FRAMES
@@ -39,7 +39,7 @@ from planners.config import RefineConfig
 from planners.proposal import FRAME_TIMES
 
 INF = 1e20
-ACCEPTED = ("solved", "solved inaccurate")
+ACCEPTED = (osqp_c.OSQP_SOLVED, osqp_c.OSQP_SOLVED_INACCURATE)
 
 
 class RefineError(RuntimeError):
@@ -86,6 +86,7 @@ class TrajectoryRefiner:
         frame_weight[ROUGH_FRAME_INDEX] = 1.0
         self._track = []  # per axis: (n,) weights on (z - r)^2
         a_axis = sp.vstack([self._dv, self._da, self._dj], format="csc")
+        a_axis.sort_indices()  # OSQP takes sorted CSC indices
         self._blocks = 2 * max_candidates
         self._solvers = []  # block b = axis * max_candidates + candidate slot
         for axis in range(2):
@@ -93,16 +94,25 @@ class TrajectoryRefiner:
             self._track.append(track)
             p = 2.0 * (sp.diags(track) + config.acc_weight[axis] * (self._da.T @ self._da)
                        + config.jerk_weight[axis] * (self._dj.T @ self._dj))
+            upper_p = sp.triu(p, format="csc")
+            upper_p.sort_indices()
             for _ in range(max_candidates):
-                solver = osqp.OSQP()
-                solver.setup(P=sp.triu(p, format="csc"), q=np.zeros(n), A=a_axis, l=-np.full(3 * n, INF),
-                             u=np.full(3 * n, INF), eps_abs=config.eps, eps_rel=config.eps, max_iter=config.max_iter,
-                             scaling=config.scaling, polishing=False, verbose=False, warm_starting=True)
-                self._solvers.append(solver)
+                self._solvers.append(osqp_c.OSQPSolver(osqp_c.CSC(upper_p), np.zeros(n), osqp_c.CSC(a_axis),
+                                                       -np.full(3 * n, INF), np.full(3 * n, INF), 3 * n, n,
+                                                       self._settings(config)))
         # the last cycle: (time, key -> row, absolute solutions (rows, 2, n)), or None
         self._previous: tuple[float, dict[int, int], np.ndarray] | None = None
         self._zero_duals = np.zeros(3 * n)
         self.relaxed = False  # whether the last cycle had to free the first acceleration of any problem
+
+    @staticmethod
+    def _settings(config: RefineConfig):
+        settings = osqp_c.OSQPSettings()
+        osqp_c.osqp_set_default_settings(settings)
+        settings.eps_abs = settings.eps_rel = config.eps
+        settings.max_iter, settings.scaling = config.max_iter, config.scaling
+        settings.polishing, settings.verbose, settings.warm_starting = False, False, True
+        return settings
 
     def _bounds(self, v0_lon: float, v0_lat: np.ndarray, a0: np.ndarray, emergency: np.ndarray,
                 continuous: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -177,20 +187,23 @@ class TrajectoryRefiner:
         self.relaxed = False
         for b in (axis * kmax + i for axis in range(2) for i in range(k)):  # the padding slots stay unsolved
             solver = self._solvers[b]
-            solver.update(q=q[b], l=lower[b].ravel(), u=upper[b].ravel())
-            solver.warm_start(x=warm[b], y=self._zero_duals)
-            result = solver.solve(raise_error=False)  # a failed solve is reported through its status
-            iterations += result.info.iter
-            if result.info.status not in ACCEPTED:  # again with the first acceleration free
+            solver.update_data_vec(q=q[b], l=lower[b].ravel(), u=upper[b].ravel())
+            solver.warm_start(warm[b], self._zero_duals)
+            solver.solve()  # a failed solve is reported through its status
+            info = solver.info
+            iterations += info.iter
+            if info.status_val not in ACCEPTED:  # again with the first acceleration free
                 free_lower, free_upper = self._bounds(float(velocity[0]), v0_lat, a0, flagged, False)
-                solver.update(l=(free_lower[b] - offsets[b]).ravel(), u=(free_upper[b] - offsets[b]).ravel())
-                solver.warm_start(x=warm[b], y=self._zero_duals)
-                result = solver.solve(raise_error=False)
-                iterations += result.info.iter
+                solver.update_data_vec(q=None, l=(free_lower[b] - offsets[b]).ravel(),
+                                       u=(free_upper[b] - offsets[b]).ravel())
+                solver.warm_start(warm[b], self._zero_duals)
+                solver.solve()
+                info = solver.info
+                iterations += info.iter
                 self.relaxed = True
-            if result.info.status not in ACCEPTED:
-                raise RefineError(f"OSQP: {result.info.status} after {result.info.iter} iterations")
-            solution[b] = result.x
+            if info.status_val not in ACCEPTED:
+                raise RefineError(f"OSQP: {info.status} after {info.iter} iterations")
+            solution[b] = solver.solution.x
         z = solution.reshape(2, kmax, n)[:, :k].transpose(1, 2, 0).copy()  # (K, n, 2) relative positions
         z[..., 1] += rise[:k]
         self._remember(z + position, keys, time_s)
