@@ -30,6 +30,7 @@ ON_LANE_MARGIN_M = 1.0  # highway-env's margin for "on the lane" in its neighbou
 SEPARATION_MARGIN_M = 1e-6  # far above the rounding of a projection, so only sure gaps skip the exact test
 PRECHECK_MARGIN_M = 1e-6  # added to highway-env's collision distance pre-check: only sure misses skip the exact test
 SHORTLIST_MARGIN = 1e-6  # lanes this close to the closest are measured again by highway-env's own code
+LANE_END_MARGIN_M = 1e-6  # drivers this close to where their lane ends are measured again by highway-env's own code
 
 
 VECTORISED_LANES = (StraightLane, CircularLane)  # constant width; other lane kinds take highway-env's loop
@@ -160,6 +161,7 @@ class FastRoad(Road):
         super().__init__(network=FastRoadNetwork.sharing(network or RoadNetwork()), **kwargs)
 
     _snapshot = None  # while the drivers decide (``act_roads``): its roads' ``snapshot``, shared by every search
+    _past_end = None  # meanwhile, too: ``past_lane_ends`` of all the roads' drivers
 
     def act(self) -> None:
         act_roads([self])
@@ -205,6 +207,15 @@ class BatchedDriver:
     def before_move(self, dt: float) -> None:
         """The vehicle's own part of a step, before it moves."""
 
+    def follow_road(self) -> None:
+        """highway-env's ``follow_road``, its lane-end test read from ``past_lane_ends`` while the roads decide."""
+        past = self.road._past_end
+        if past is None:
+            super().follow_road()
+        elif id(self) in past:
+            self.target_lane_index = self.road.network.next_lane(self.target_lane_index, route=self.route,
+                                                                 position=self.position, np_random=self.road.np_random)
+
     def step(self, dt: float) -> None:
         self.before_move(dt)
         Vehicle.step(self, dt)
@@ -241,14 +252,37 @@ def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, np.ndarray, dict,
     return entities, positions, np.array([len(g) for g in per_road]), {id(v): i for i, v in enumerate(entities)}, {}
 
 
+def past_lane_ends(drivers: list) -> set[int]:
+    """The ``id``s of the drivers past the end of their target lane (highway-env's ``lane.after_end(position)``,
+    which ``follow_road`` asks), measured at once per lane; within a hair of the end, by highway-env's own code.
+    Nothing moves and no driver changes another's target lane while the roads decide, so each answer holds
+    until the driver's own ``follow_road``."""
+    by_lane: dict = {}
+    for driver in drivers:
+        lane = driver.road.network.get_lane(driver.target_lane_index)
+        by_lane.setdefault(id(lane), (lane, []))[1].append(driver)
+    past = set()
+    for lane, group in by_lane.values():
+        if not isinstance(lane, VECTORISED_LANES):
+            past.update(id(d) for d in group if lane.after_end(d.position))
+            continue
+        s, _ = lane_coordinates(lane, np.array([d.position for d in group], dtype=np.float64).reshape(-1, 2))
+        beyond = s - (lane.length - lane.VEHICLE_LENGTH / 2)
+        past.update(id(group[i]) for i in np.flatnonzero(beyond > LANE_END_MARGIN_M))
+        past.update(id(group[i]) for i in np.flatnonzero(np.abs(beyond) <= LANE_END_MARGIN_M)
+                    if lane.after_end(group[i].position))
+    return past
+
+
 def act_roads(roads: list[FastRoad]) -> None:
     """Every vehicle of several independent roads decides (highway-env's ``Road.act`` for each), the
     ``BatchedDriver`` families in one batch each; nothing moves meanwhile, so all neighbour searches share
     one snapshot of all the roads (each lane's neighbours of every road found at once)."""
     batches: dict = {}
     shared = snapshot(roads)
+    past = past_lane_ends([v for road in roads for v in road.vehicles if isinstance(v, BatchedDriver)])
     for road in roads:
-        road._snapshot = shared
+        road._snapshot, road._past_end = shared, past
     try:
         for road in roads:
             for vehicle in road.vehicles:
@@ -260,7 +294,7 @@ def act_roads(roads: list[FastRoad]) -> None:
             act_batch(drivers)
     finally:
         for road in roads:
-            road._snapshot = None
+            road._snapshot = road._past_end = None
 
 
 def step_roads(roads: list[FastRoad], dt: float) -> None:
