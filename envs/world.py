@@ -144,8 +144,8 @@ class World:
         states = np.array([[v.position[0], v.position[1], v.speed * np.cos(v.heading), v.speed * np.sin(v.heading),
                             v.heading] for v in vehicles], dtype=np.float64)
         lanes = self.layout.lane_numbers([v.lane_index for v in vehicles])
-        sizes = np.array([[v.LENGTH, v.WIDTH] for v in vehicles], dtype=np.float32)
-        self.history.record(ids, states, lanes, sizes)
+        if self.history is not None:
+            self.history.record(ids, states, lanes, np.array([[v.LENGTH, v.WIDTH] for v in vehicles], np.float32))
         self._current = (ids, states, lanes)
 
     # --- views --------------------------------------------------------------------------------
@@ -185,14 +185,18 @@ class World:
         return self.ego.lane_index[:2] == ("2", "exit") or (
             self.ego_lane == self.layout.main_lanes and abs(self.ego.position[1] - self.ego_lane * self.layout.lane_width) < 1.0)
 
-    def clone(self) -> World:
+    def clone(self, history: bool = True) -> World:
         """An independent copy (about a millisecond): for counterfactual branches and the oracle.
 
         The lane network, fixed once built, is shared rather than copied; its lanes too (``_lanes``).
+        ``history=False``: a copy that keeps no history (``history`` None, so no ``scene()``), for a
+        rollout that reads only ``vehicle_states``.
         """
         network = self.road.network
         memo = {id(network): network, id(self._lanes): self._lanes}
         memo.update((id(lane), lane) for lane in self._lanes)
+        if not history:
+            memo[id(self.history)] = None
         return copy.deepcopy(self, memo)
 
 

@@ -78,7 +78,7 @@ def rollout(world: World, scene: Scene, plans: np.ndarray, times: np.ndarray, ta
     base = ConstantVelocity().predict(scene, still, targets).mean[0, :, 0].astype(np.float64)
     mean = np.repeat(base[None], len(plans), axis=0)  # (K, N, F, 2)
     wanted = scene.ids[targets]
-    branches = [world.clone() for _ in plans]
+    branches = [world.clone(history=False) for _ in plans]
     for branch, plan in zip(branches, plans):
         branch.ego.follow(Plan(plan + scene.origin, times))
     for f in range(FUTURE_FRAMES):
