@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from highway_env import utils
+from highway_env.road.lane import StraightLane
 from highway_env.vehicle.behavior import AggressiveVehicle, DefensiveVehicle, IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -39,7 +40,7 @@ class IDMDriver(BatchedDriver, IDMVehicle):
     def act_batch(drivers: list[IDMDriver]) -> None:
         """highway-env's ``IDMVehicle.act`` after the lane decision: the lane-centre steering as arrays, the IDM
         acceleration behind the leader on the driver's lane (and on its target lane while it changes)."""
-        coordinates: dict = {}
+        coordinates = LaneCoordinates()
         steering = lane_steering(drivers, coordinates)
         acc = idm_acceleration(drivers, [d.road.neighbour_vehicles(d, d.lane_index)[0] for d in drivers], coordinates)
         changing = [i for i, d in enumerate(drivers) if d.lane_index != d.target_lane_index]
@@ -81,12 +82,12 @@ class LinearDriver(BatchedDriver):
     @staticmethod
     def act_batch(drivers: list) -> None:
         """``IDMVehicle.act`` with ``LinearVehicle``'s steering and acceleration: their features as arrays."""
-        n, coordinates = len(drivers), {}
-        lateral, future_heading, squared = np.empty(n), np.empty(n), np.empty(n)
-        for i, driver in enumerate(drivers):
-            lane = driver.road.network.get_lane(driver.target_lane_index)
-            longitudinal, lateral[i] = on_lane(coordinates, lane, driver)
-            future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
+        n, coordinates = len(drivers), LaneCoordinates()
+        future_heading, squared = np.empty(n), np.empty(n)
+        lanes = [driver.road.network.get_lane(driver.target_lane_index) for driver in drivers]
+        longitudinal, lateral = coordinates.of(lanes, drivers)
+        for i, (driver, lane, s) in enumerate(zip(drivers, lanes, longitudinal.tolist())):
+            future_heading[i] = lane.heading_at(s + driver.speed * driver.TAU_PURSUIT)
             squared[i] = utils.not_zero(driver.speed) ** 2  # a scalar power: it rounds as C's pow, not as x * x
         speed, heading, length, max_angle, acc_max = np.array(
             [(d.speed, d.heading, d.LENGTH, d.MAX_STEERING_ANGLE, d.ACC_MAX) for d in drivers],
@@ -108,18 +109,17 @@ class LinearDriver(BatchedDriver):
             Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
 
 
-def _linear_acceleration(drivers: list, fronts: list, coordinates: dict) -> np.ndarray:
+def _linear_acceleration(drivers: list, fronts: list, coordinates: LaneCoordinates) -> np.ndarray:
     """``LinearVehicle.acceleration(driver, front)`` of each driver: its features (speed to the desired one,
     closing on the leader, gap below the safe one) as arrays, dotted with its own parameters."""
     speed, target, gap_wanted, time_wanted = np.array([(d.speed, d.target_speed, d.DISTANCE_WANTED, d.TIME_WANTED)
                                                        for d in drivers], dtype=np.float64).reshape(-1, 4).T
     safe = gap_wanted + np.maximum(speed, 0) * time_wanted
     closing, short = np.zeros(len(drivers)), np.zeros(len(drivers))  # no leader: neither term
-    for i, (driver, front) in enumerate(zip(drivers, fronts)):
-        if front is not None:
-            closing[i] = front.speed - driver.speed
-            distance = on_lane(coordinates, driver.lane, front)[0] - on_lane(coordinates, driver.lane, driver)[0]
-            short[i] = distance - safe[i]
+    led = [i for i, front in enumerate(fronts) if front is not None]
+    if led:
+        closing[led] = [fronts[i].speed - drivers[i].speed for i in led]
+        short[led] = coordinates.distances([drivers[i] for i in led], [fronts[i] for i in led]) - safe[led]
     features = np.stack([target - speed, np.where(closing < 0, closing, 0.0), np.where(short < 0, short, 0.0)], axis=1)
     return np.array([float(np.dot(d.ACCELERATION_PARAMETERS, f)) for d, f in zip(drivers, features)])
 
@@ -220,23 +220,24 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
     @staticmethod
     def act_batch(drivers: list[PlatoonDriver]) -> None:
         """Each driver's steering (highway-env's lane-centre control) and acceleration, as arrays over all of
-        them: every value as the driver's own scalar arithmetic would give it. Lane coordinates stay
-        highway-env's own calls (their dot products round as its BLAS does), made once per vehicle and lane.
+        them: every value as the driver's own scalar arithmetic would give it. Lane coordinates are
+        highway-env's own (``LaneCoordinates``), made once per vehicle and lane.
         The tuning constants are read from each driver's class (the spawner varies only headway and speed)."""
         n = len(drivers)
-        coordinates: dict = {}
+        coordinates = LaneCoordinates()
         steering = lane_steering(drivers, coordinates)
         front_distance = np.full(n, np.inf)
         fronts, egos, ego_of = [], {}, []
-        for i, driver in enumerate(drivers):
-            front, _ = driver.road.neighbour_vehicles(driver, driver.lane_index)
-            fronts.append(driver if front is None else front)  # itself as a stand-in leader at distance inf
-            if front is not None:  # Vehicle.lane_distance_to
-                front_distance[i] = (on_lane(coordinates, driver.lane, front)[0]
-                                     - on_lane(coordinates, driver.lane, driver)[0])
+        for driver in drivers:
+            fronts.append(driver.road.neighbour_vehicles(driver, driver.lane_index)[0])
             if id(driver.road) not in egos:
                 egos[id(driver.road)] = next((v for v in driver.road.vehicles if v.citsim_id == EGO_ID), None)
             ego_of.append(egos[id(driver.road)])
+        led = [i for i, front in enumerate(fronts) if front is not None]
+        if led:  # Vehicle.lane_distance_to
+            front_distance[led] = coordinates.distances([drivers[i] for i in led], [fronts[i] for i in led])
+        fronts = [driver if front is None else front  # itself as a stand-in leader at distance inf
+                  for driver, front in zip(drivers, fronts)]
         has_ego = np.array([e is not None for e in ego_of])
         ego_of = [driver if e is None else e for e, driver in zip(ego_of, drivers)]  # stand-ins, never committing
         classes: dict = {}
@@ -275,9 +276,8 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
         yielding = committing & (trait == "courteous")
         if yielding.any():
             ego_distance = np.full(n, np.inf)
-            for i in np.flatnonzero(yielding):
-                ego_distance[i] = (on_lane(coordinates, drivers[i].lane, ego_of[i])[0]
-                                   - on_lane(coordinates, drivers[i].lane, drivers[i])[0])
+            among = np.flatnonzero(yielding).tolist()
+            ego_distance[among] = coordinates.distances([drivers[i] for i in among], [ego_of[i] for i in among])
             behind_ego = following(ego_distance, ego_of)
             floor = -constant("MAX_YIELD_DECEL")
             behind_ego = np.where(floor > behind_ego, floor, behind_ego)  # Python's max(..., floor)
@@ -287,10 +287,10 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
             Vehicle.act(driver, {"steering": float(steer), "acceleration": float(a)})
 
 
-def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: dict) -> np.ndarray:
+def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: LaneCoordinates) -> np.ndarray:
     """highway-env's ``IDMVehicle.acceleration(driver, front)`` of each driver behind its leader (None: a free
-    road), as arrays with each driver's own parameters. The distances are highway-env's lane coordinates (kept
-    in ``coordinates``, ``on_lane``), the relative speeds its per-driver dot products."""
+    road), as arrays with each driver's own parameters. The distances are highway-env's lane coordinates
+    (``coordinates``), the relative speeds its per-driver dot products."""
     speed, heading, target, comfort_max, comfort_min, delta, gap_wanted, time_wanted = np.array(
         [(d.speed, d.heading, d.target_speed, d.COMFORT_ACC_MAX, d.COMFORT_ACC_MIN, d.DELTA, d.DISTANCE_WANTED,
           d.TIME_WANTED) for d in drivers], dtype=np.float64).reshape(-1, 8).T
@@ -301,8 +301,7 @@ def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: dict)
     led = [i for i, front in enumerate(fronts) if front is not None]
     if led:
         leaders = [fronts[i] for i in led]
-        distance = np.array([on_lane(coordinates, drivers[i].lane, f)[0]
-                             - on_lane(coordinates, drivers[i].lane, drivers[i])[0] for i, f in zip(led, leaders)])
+        distance = coordinates.distances([drivers[i] for i in led], leaders)
         direction = np.stack([np.cos(heading[led]), np.sin(heading[led])], axis=1)  # Vehicle.direction
         leader_speed, leader_heading = np.array([(f.speed, f.heading) for f in leaders],
                                                 dtype=np.float64).reshape(-1, 2).T
@@ -315,13 +314,35 @@ def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: dict)
     return acc
 
 
-def on_lane(coordinates: dict, lane, vehicle) -> tuple[float, float]:
-    """highway-env's ``lane.local_coordinates(vehicle.position)``, made once per lane and vehicle in a tick
-    (``coordinates``, by their ``id``s)."""
-    key = id(lane), id(vehicle)
-    if key not in coordinates:
-        coordinates[key] = lane.local_coordinates(vehicle.position)
-    return coordinates[key]
+class LaneCoordinates:
+    """highway-env's ``lane.local_coordinates(vehicle.position)`` of (lane, vehicle) pairs, each made once in a
+    tick. On a straight lane, all of a lane's vehicles at once: ``np.vecdot`` takes each row's dot product with
+    numpy's own dot routine, the one highway-env's ``np.dot`` calls, so every value is the same float; on other
+    lanes, highway-env's own call."""
+
+    def __init__(self):
+        self._known: dict[tuple[int, int], tuple[float, float]] = {}
+
+    def of(self, lanes: list, vehicles: list) -> tuple[np.ndarray, np.ndarray]:
+        """(longitudinal, lateral), each (N,), of ``vehicles[i]`` on ``lanes[i]``."""
+        known, missing = self._known, {}
+        keys = [(id(lane), id(vehicle)) for lane, vehicle in zip(lanes, vehicles)]
+        for key, lane, vehicle in zip(keys, lanes, vehicles):
+            if key not in known:
+                missing.setdefault(key[0], (lane, {}))[1][key[1]] = vehicle
+        for lane, group in missing.values():
+            if type(lane) is StraightLane:
+                delta = np.array([v.position for v in group.values()], dtype=np.float64) - lane.start
+                known.update(zip(((id(lane), key) for key in group), zip(
+                    np.vecdot(delta, lane.direction).tolist(), np.vecdot(delta, lane.direction_lateral).tolist())))
+            else:
+                known.update(((id(lane), key), lane.local_coordinates(v.position)) for key, v in group.items())
+        return np.array([known[key] for key in keys], dtype=np.float64).reshape(-1, 2).T
+
+    def distances(self, drivers: list, others: list) -> np.ndarray:
+        """``Vehicle.lane_distance_to``: each other's longitudinal coordinate on its driver's lane less the driver's."""
+        lanes = [driver.lane for driver in drivers]
+        return self.of(lanes, others)[0] - self.of(lanes, drivers)[0]
 
 
 def _not_zero(x: np.ndarray) -> np.ndarray:
@@ -329,16 +350,14 @@ def _not_zero(x: np.ndarray) -> np.ndarray:
     return np.where(np.abs(x) > 1e-2, x, np.where(x >= 0, 1e-2, -1e-2))
 
 
-def lane_steering(drivers: list, coordinates: dict) -> np.ndarray:
+def lane_steering(drivers: list, coordinates: LaneCoordinates) -> np.ndarray:
     """highway-env's ``ControlledVehicle.steering_control`` towards each driver's target lane, as arrays: the
     lateral offset and the lane's heading ``TAU_PURSUIT`` ahead -> a lateral speed -> a heading -> a heading
-    rate -> a steering angle. Lane coordinates are highway-env's own (``on_lane``)."""
-    n = len(drivers)
-    lateral, future_heading = np.empty(n), np.empty(n)
-    for i, driver in enumerate(drivers):
-        lane = driver.road.network.get_lane(driver.target_lane_index)
-        longitudinal, lateral[i] = on_lane(coordinates, lane, driver)
-        future_heading[i] = lane.heading_at(longitudinal + driver.speed * driver.TAU_PURSUIT)
+    rate -> a steering angle. Lane coordinates are highway-env's own (``coordinates``)."""
+    lanes = [driver.road.network.get_lane(driver.target_lane_index) for driver in drivers]
+    longitudinal, lateral = coordinates.of(lanes, drivers)
+    future_heading = np.array([lane.heading_at(s + driver.speed * driver.TAU_PURSUIT)
+                               for driver, lane, s in zip(drivers, lanes, longitudinal.tolist())], dtype=np.float64)
     speed = np.array([d.speed for d in drivers], dtype=np.float64)
     heading = np.array([d.heading for d in drivers], dtype=np.float64)
     length, kp_lateral, kp_heading, max_angle = np.array([(d.LENGTH, d.KP_LATERAL, d.KP_HEADING, d.MAX_STEERING_ANGLE)
