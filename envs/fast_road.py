@@ -81,15 +81,15 @@ def blocks(sizes) -> tuple[np.ndarray, np.ndarray]:
     return np.where(real, (np.cumsum(sizes) - sizes)[:, None] + width[None, :], 0), real
 
 
-def neighbour_table(lane, positions: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """(2, N) for each of N entities at ``positions`` (N, 2), consecutive groups of ``sizes`` (its road's): the
-    index of the nearest other entity of its group on ``lane`` ahead of it (on a tie the last; -1 if none)
-    and behind it (on a tie the first): highway-env's ``Road.neighbour_vehicles`` for all of them at once,
-    in its loop order."""
+def neighbour_table(lane, positions: np.ndarray, groups: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(2, N) for each of N entities at ``positions`` (N, 2), in consecutive groups (its road's; ``groups``:
+    their ``blocks``): the index of the nearest other entity of its group on ``lane`` ahead of it (on a tie the
+    last; -1 if none) and behind it (on a tie the first): highway-env's ``Road.neighbour_vehicles`` for all of
+    them at once, in its loop order."""
     s, lateral = lane_coordinates(lane, positions)
     on_lane = ((np.abs(lateral) <= lane.width / 2 + ON_LANE_MARGIN_M)
                & (s >= -lane.VEHICLE_LENGTH) & (s < lane.length + lane.VEHICLE_LENGTH))
-    index, real = blocks(sizes)
+    index, real = groups
     s, on_lane = s[index], on_lane[index] & real  # (R, m): each group's own block
     m = index.shape[1]
     other = on_lane[:, None, :] & ~np.eye(m, dtype=bool)  # row asks, column answers
@@ -97,8 +97,9 @@ def neighbour_table(lane, positions: np.ndarray, sizes: np.ndarray) -> np.ndarra
     behind = other & (s[:, None, :] < s[:, :, None])
     front = m - 1 - np.argmin(np.where(ahead, s[:, None, :], np.inf)[:, :, ::-1], axis=2)
     rear = np.argmax(np.where(behind, s[:, None, :], -np.inf), axis=2)
-    front = np.where(ahead.any(axis=2), np.take_along_axis(index, front, axis=1), -1)
-    rear = np.where(behind.any(axis=2), np.take_along_axis(index, rear, axis=1), -1)
+    road = np.arange(len(index))[:, None]
+    front = np.where(ahead.any(axis=2), index[road, front], -1)
+    rear = np.where(behind.any(axis=2), index[road, rear], -1)
     return np.stack([front[real], rear[real]])
 
 
@@ -174,12 +175,12 @@ class FastRoad(Road):
         lane = self.network.get_lane(lane_index)
         if self.neighbour_vehicles_connected_lanes or not isinstance(lane, VECTORISED_LANES):
             return super().neighbour_vehicles(vehicle, lane_index)
-        entities, positions, sizes, index, tables = self._snapshot or snapshot([self])
+        entities, positions, groups, index, tables = self._snapshot or snapshot([self])
         if id(vehicle) not in index:  # not on the road: highway-env's own search
             return super().neighbour_vehicles(vehicle, lane_index)
         if id(lane) not in tables:
             tables[id(lane)] = [[entities[k] if k >= 0 else None for k in row]
-                                for row in neighbour_table(lane, positions, sizes).tolist()]
+                                for row in neighbour_table(lane, positions, groups).tolist()]
         fronts, rears = tables[id(lane)]
         return fronts[index[id(vehicle)]], rears[index[id(vehicle)]]
 
@@ -242,14 +243,14 @@ def move(vehicles: list, dt: float) -> None:
         vehicle.speed += vehicle.action["acceleration"] * dt
 
 
-def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, np.ndarray, dict, dict]:
+def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, tuple[np.ndarray, np.ndarray], dict, dict]:
     """What a neighbour search on these roads considers: their vehicles and objects (no landmarks), road by
-    road, the positions (N, 2), how many each road has (R,), each one's index by ``id``, and a cache of each
+    road, the positions (N, 2), the ``blocks`` of each road's, each one's index by ``id``, and a cache of each
     lane's (fronts, rears) of them all (``neighbour_table``, by the lane's ``id``)."""
     per_road = [[v for v in road.vehicles + road.objects if not isinstance(v, Landmark)] for road in roads]
     entities = [v for group in per_road for v in group]
     positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
-    return entities, positions, np.array([len(g) for g in per_road]), {id(v): i for i, v in enumerate(entities)}, {}
+    return entities, positions, blocks([len(g) for g in per_road]), {id(v): i for i, v in enumerate(entities)}, {}
 
 
 def past_lane_ends(drivers: list) -> set[int]:
