@@ -117,10 +117,31 @@ def lane_distances(lane, positions: np.ndarray, headings: np.ndarray) -> np.ndar
     return np.abs(lateral) + np.maximum(s - lane.length, 0.0) + np.maximum(-s, 0.0) + np.abs(angle)
 
 
+class StraightLanes:
+    """Several plain straight lanes, measured together: ``lane_distances`` of each, element by element the same
+    arithmetic, as one (lanes, N) array."""
+
+    def __init__(self, lanes: list[StraightLane]):
+        self.start = np.array([lane.start for lane in lanes], dtype=np.float64).reshape(-1, 1, 2)
+        self.direction = np.array([lane.direction for lane in lanes], dtype=np.float64).reshape(-1, 2, 1)
+        self.across = np.array([lane.direction_lateral for lane in lanes], dtype=np.float64).reshape(-1, 2, 1)
+        self.length = np.array([lane.length for lane in lanes], dtype=np.float64)[:, None]
+        self.heading = np.array([lane.heading for lane in lanes], dtype=np.float64)[:, None]
+
+    def distances(self, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        delta = positions[None] - self.start  # (lanes, N, 2)
+        s = delta[..., 0] * self.direction[:, 0] + delta[..., 1] * self.direction[:, 1]
+        lateral = delta[..., 0] * self.across[:, 0] + delta[..., 1] * self.across[:, 1]
+        angle = (headings[None] - self.heading + np.pi) % (2 * np.pi) - np.pi
+        return np.abs(lateral) + np.maximum(s - self.length, 0.0) + np.maximum(-s, 0.0) + np.abs(angle)
+
+
 class FastRoadNetwork(RoadNetwork):
     """A ``RoadNetwork`` whose closest-lane search measures the lanes in plain float arithmetic."""
 
-    _lanes = None  # (lane indexes in highway-env's search order, lanes, whether all are VECTORISED_LANES)
+    # (lane indexes in highway-env's search order, lanes, whether all are VECTORISED_LANES, the rows of the
+    # plain straight ones, their StraightLanes, the other rows)
+    _lanes = None
 
     @classmethod
     def sharing(cls, network: RoadNetwork) -> FastRoadNetwork:
@@ -135,24 +156,39 @@ class FastRoadNetwork(RoadNetwork):
         return self.closest_lanes(np.asarray(position, dtype=np.float64)[None], np.array([heading], np.float64))[0]
 
     def closest_lanes(self, positions: np.ndarray, headings: np.ndarray) -> list:
-        """highway-env's ``get_closest_lane_index`` for N poses, positions (N, 2) and headings (N,): every lane
-        measured at once (``lane_distances``); where another lane comes within a hair of the closest, highway-env's
-        own measure decides, with its tie-breaking (the first closest)."""
+        """highway-env's ``get_closest_lane_index`` for N poses, positions (N, 2) and headings (N,)."""
+        indexes, _, vectorised, *_ = self.lane_table()
+        if not vectorised:
+            return [super(FastRoadNetwork, self).get_closest_lane_index(p, h) for p, h in zip(positions, headings)]
+        return [indexes[i] for i in self.closest_rows(positions, headings).tolist()]
+
+    def lane_table(self) -> tuple:
+        """``_lanes``, made on first use."""
         if self._lanes is None:
             indexes = [(a, b, i) for a, to in self.graph.items() for b, lanes in to.items() for i in range(len(lanes))]
             lanes = [self.get_lane(index) for index in indexes]
-            self._lanes = indexes, lanes, all(isinstance(lane, VECTORISED_LANES) for lane in lanes)
-        indexes, lanes, vectorised = self._lanes
-        if not vectorised:
-            return [super(FastRoadNetwork, self).get_closest_lane_index(p, h) for p, h in zip(positions, headings)]
-        distances = np.stack([lane_distances(lane, positions, headings) for lane in lanes])  # (lanes, N)
+            straight = [row for row, lane in enumerate(lanes) if type(lane) is StraightLane]
+            self._lanes = (indexes, lanes, all(isinstance(lane, VECTORISED_LANES) for lane in lanes), straight,
+                           StraightLanes([lanes[row] for row in straight]),
+                           [row for row in range(len(lanes)) if row not in straight])
+        return self._lanes
+
+    def closest_rows(self, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        """The closest lanes' rows in ``lane_table`` (all VECTORISED_LANES): every lane measured at once
+        (``lane_distances``, the plain straight ones together); where another lane comes within a hair of the
+        closest, highway-env's own measure decides, with its tie-breaking (the first closest)."""
+        _, lanes, _, straight, together, others = self.lane_table()
+        distances = np.empty((len(lanes), len(positions)))  # (lanes, N)
+        distances[straight] = together.distances(positions, headings)
+        for row in others:
+            distances[row] = lane_distances(lanes[row], positions, headings)
         closest = np.argmin(distances, axis=0)
         near = distances <= distances.min(axis=0) + SHORTLIST_MARGIN
         for n in np.flatnonzero(near.sum(axis=0) > 1):
             shortlist = np.flatnonzero(near[:, n])
             exact = [lanes[i].distance_with_heading(positions[n], headings[n]) for i in shortlist]
             closest[n] = shortlist[int(np.argmin(exact))]
-        return [indexes[i] for i in closest]
+        return closest
 
 
 class FastRoad(Road):
@@ -362,6 +398,10 @@ def _update_lanes(roads: list[FastRoad], vehicles: list, position: np.ndarray, h
         networks.setdefault(id(road.network), (road.network, []))[1].append(np.arange(start[r], start[r + 1]))
     for network, parts in networks.values():
         rows = np.concatenate(parts)
-        for k, lane_index in zip(rows, network.closest_lanes(position[rows], heading[rows])):
-            vehicles[k].lane_index = lane_index
-            vehicles[k].lane = network.get_lane(lane_index)
+        indexes, lanes, vectorised, *_ = network.lane_table()
+        if not vectorised:
+            for k, lane_index in zip(rows.tolist(), network.closest_lanes(position[rows], heading[rows])):
+                vehicles[k].lane_index, vehicles[k].lane = lane_index, network.get_lane(lane_index)
+            continue
+        for k, lane in zip(rows.tolist(), network.closest_rows(position[rows], heading[rows]).tolist()):
+            vehicles[k].lane_index, vehicles[k].lane = indexes[lane], lanes[lane]
