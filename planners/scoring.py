@@ -263,9 +263,13 @@ def top_modes(prediction: Prediction) -> tuple[np.ndarray, np.ndarray, np.ndarra
     needed = int((prob >= MODE_MIN_PROB).sum(axis=-1).max()) if prob.size else 1
     m = next(b for b in MODE_BUCKETS if b >= max(needed, 1))
     order = np.argsort(-prob, axis=-1, kind="stable")[..., :m]
-    pick = order[..., None, None]
-    return (np.take_along_axis(prob, order, axis=-1), np.take_along_axis(prediction.mean, pick, axis=2),
-            np.take_along_axis(prediction.sigma, pick, axis=2))
+    k, n, modes = prob.shape
+    rows = (np.arange(k * n)[:, None] * modes + order.reshape(k * n, m)).ravel()  # whole (F, 2) blocks
+
+    def pick(a: np.ndarray) -> np.ndarray:
+        return a.reshape(k * n * modes, *a.shape[3:])[rows].reshape(k, n, m, *a.shape[3:])
+
+    return np.take_along_axis(prob, order, axis=-1), pick(prediction.mean), pick(prediction.sigma)
 
 
 def road_inputs(layout: RoadLayout, positions: np.ndarray, target_lane: np.ndarray, ego_length: float,
