@@ -13,7 +13,13 @@ slot and axis: a cycle only updates its linear term and bounds, and
 warm-starts it from the previous cycle's solution shifted by the time
 elapsed. (One block-diagonal QP for all of them, as before, iterates every
 block until the slowest has converged: 5x the time for the same answers
-within the tolerance.)
+within the tolerance.) A problem identical to one already solved in the
+cycle, data and warm start (the lane keeps at different speeds share their
+lateral one), takes that one's answer: a third fewer solves. Solving it
+again in its own slot could differ only within the tolerance, where that
+slot's adaptive step size differs (3 of 405 such duplicates, at most 3 mm).
+OSQP's C solver objects are driven directly, without the per-solve work
+of its Python wrapper.
 
 The first acceleration lies within a jerk step of the measured one (so a
 new plan continues the motion the ego is in instead of jumping to another
@@ -184,8 +190,14 @@ class TrajectoryRefiner:
         warm = self._warm_start(r, rise, keys, position, time_s).reshape(self._blocks, n)
         lower, upper = (bound - offsets for bound in self._bounds(float(velocity[0]), v0_lat, a0, flagged, True))
         solution, iterations = np.empty((self._blocks, n)), 0
+        solved: dict[bytes, int] = {}  # a problem's data and warm start -> the block that solved it
         self.relaxed = False
         for b in (axis * kmax + i for axis in range(2) for i in range(k)):  # the padding slots stay unsolved
+            problem = b"".join(part[b].tobytes() for part in (q, lower, upper, warm))
+            if problem in solved:  # the same problem (lane keeps share their lateral one): the same answer
+                solution[b] = solution[solved[problem]]
+                continue
+            solved[problem] = b
             solver = self._solvers[b]
             solver.update_data_vec(q=q[b], l=lower[b].ravel(), u=upper[b].ravel())
             solver.warm_start(warm[b], self._zero_duals)
