@@ -188,18 +188,20 @@ class TrajectoryRefiner:
             flagged[:k] = emergency
         offsets = np.stack([np.zeros_like(ca), ca, cj], axis=1)  # speeds have no frame-0 offset (z_0 = 0)
         warm = self._warm_start(r, rise, keys, position, time_s).reshape(self._blocks, n)
-        lower, upper = (bound - offsets for bound in self._bounds(float(velocity[0]), v0_lat, a0, flagged, True))
+        lower, upper = ((bound - offsets).reshape(self._blocks, 3 * n)
+                        for bound in self._bounds(float(velocity[0]), v0_lat, a0, flagged, True))
+        problems = np.concatenate([q, lower, upper, warm], axis=1)  # each block's data and warm start
         solution, iterations = np.empty((self._blocks, n)), 0
         solved: dict[bytes, int] = {}  # a problem's data and warm start -> the block that solved it
         self.relaxed = False
         for b in (axis * kmax + i for axis in range(2) for i in range(k)):  # the padding slots stay unsolved
-            problem = b"".join(part[b].tobytes() for part in (q, lower, upper, warm))
+            problem = problems[b].tobytes()
             if problem in solved:  # the same problem (lane keeps share their lateral one): the same answer
                 solution[b] = solution[solved[problem]]
                 continue
             solved[problem] = b
             solver = self._solvers[b]
-            solver.update_data_vec(q=q[b], l=lower[b].ravel(), u=upper[b].ravel())
+            solver.update_data_vec(q=q[b], l=lower[b], u=upper[b])
             solver.warm_start(warm[b], self._zero_duals)
             solver.solve()  # a failed solve is reported through its status
             info = solver.info
