@@ -15,6 +15,7 @@ import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from envs.fast_road import copy_vehicle
 from envs.plan import Plan, densify
 
 EGO_ID = 0
@@ -99,6 +100,9 @@ class TrackingEgo(Vehicle):
     def step(self, dt: float) -> None:
         super().step(dt)
         self.clock += dt
+
+    def __deepcopy__(self, memo: dict):
+        return copy_vehicle(self, memo)
 
 
 class ReferenceEgo(IDMVehicle):

@@ -20,6 +20,8 @@ unchanged bit for bit; the oracle's rollouts and data collection get faster.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from highway_env.road.lane import CircularLane, SineLane, StraightLane
 from highway_env.road.road import Road, RoadNetwork
@@ -224,6 +226,19 @@ class FastRoad(Road):
         step_roads([self], dt)
 
 
+IMMUTABLE = frozenset({bool, int, float, str, type(None), np.float64, np.bool_, np.int64})
+
+
+def copy_vehicle(vehicle, memo: dict):
+    """``copy.deepcopy``'s copy of a vehicle, its immutable scalar attributes shared rather than copied one by one
+    (the oracle clones every vehicle once per candidate and cycle)."""
+    twin = object.__new__(type(vehicle))
+    memo[id(vehicle)] = twin
+    twin.__dict__.update({name: value if type(value) in IMMUTABLE else copy.deepcopy(value, memo)
+                          for name, value in vehicle.__dict__.items()})
+    return twin
+
+
 class BatchedDriver:
     """A vehicle whose decisions and moves are made for many vehicles at once, on one road or several.
 
@@ -236,6 +251,9 @@ class BatchedDriver:
 
     def prepare(self) -> bool:
         raise NotImplementedError
+
+    def __deepcopy__(self, memo: dict):
+        return copy_vehicle(self, memo)
 
     @staticmethod
     def act_batch(drivers: list) -> None:
