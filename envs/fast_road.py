@@ -83,6 +83,50 @@ def blocks(sizes) -> tuple[np.ndarray, np.ndarray]:
     return np.where(real, (np.cumsum(sizes) - sizes)[:, None] + width[None, :], 0), real
 
 
+class LaneCoordinates:
+    """highway-env's ``lane.local_coordinates(vehicle.position)`` of (lane, vehicle) pairs, each made once while
+    the roads decide (nothing moves meanwhile). On a straight lane, all of a lane's vehicles at once: ``np.vecdot`` takes each row's dot product with
+    numpy's own dot routine, the one highway-env's ``np.dot`` calls, so every value is the same float; on other
+    lanes, highway-env's own call."""
+
+    def __init__(self):
+        self._known: dict[tuple[int, int], tuple[float, float]] = {}
+
+    def of(self, lanes: list, vehicles: list) -> tuple[np.ndarray, np.ndarray]:
+        """(longitudinal, lateral), each (N,), of ``vehicles[i]`` on ``lanes[i]``."""
+        known, missing = self._known, {}
+        keys = [(id(lane), id(vehicle)) for lane, vehicle in zip(lanes, vehicles)]
+        for key, lane, vehicle in zip(keys, lanes, vehicles):
+            if key not in known:
+                missing.setdefault(key[0], (lane, {}))[1][key[1]] = vehicle
+        for lane, group in missing.values():
+            if type(lane) is StraightLane:
+                delta = np.array([v.position for v in group.values()], dtype=np.float64) - lane.start
+                known.update(zip(((id(lane), key) for key in group), zip(
+                    np.vecdot(delta, lane.direction).tolist(), np.vecdot(delta, lane.direction_lateral).tolist())))
+            else:
+                known.update(((id(lane), key), lane.local_coordinates(v.position)) for key, v in group.items())
+        return np.array([known[key] for key in keys], dtype=np.float64).reshape(-1, 2).T
+
+    def longitudinal(self, lane, vehicle) -> float:
+        """One vehicle's longitudinal coordinate on one lane."""
+        key = (id(lane), id(vehicle))
+        if key not in self._known:
+            self._known[key] = lane.local_coordinates(vehicle.position)
+        return self._known[key][0]
+
+    def distances(self, drivers: list, others: list) -> np.ndarray:
+        """``Vehicle.lane_distance_to``: each other's longitudinal coordinate on its driver's lane less the driver's."""
+        lanes = [driver.lane for driver in drivers]
+        return self.of(lanes, others)[0] - self.of(lanes, drivers)[0]
+
+
+def tick_coordinates(drivers: list) -> LaneCoordinates:
+    """The ``LaneCoordinates`` shared by all the roads deciding now (``act_roads``), else a set of its own."""
+    shared = drivers[0].road._coordinates if drivers else None
+    return LaneCoordinates() if shared is None else shared
+
+
 def neighbour_table(lane, positions: np.ndarray, groups: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """(2, N) for each of N entities at ``positions`` (N, 2), in consecutive groups (its road's; ``groups``:
     their ``blocks``): the index of the nearest other entity of its group on ``lane`` ahead of it (on a tie the
@@ -200,7 +244,8 @@ class FastRoad(Road):
         super().__init__(network=FastRoadNetwork.sharing(network or RoadNetwork()), **kwargs)
 
     _snapshot = None  # while the drivers decide (``act_roads``): its roads' ``snapshot``, shared by every search
-    _past_end = None  # meanwhile, too: ``past_lane_ends`` of all the roads' drivers
+    _past_end = None  # meanwhile, too: ``past_lane_ends`` of all the roads' drivers ...
+    _coordinates = None  # ... and the ``LaneCoordinates`` all their drivers share
 
     def act(self) -> None:
         act_roads([self])
@@ -262,6 +307,14 @@ class BatchedDriver:
     def before_move(self, dt: float) -> None:
         """The vehicle's own part of a step, before it moves."""
 
+    def lane_distance_to(self, other, lane=None) -> float:
+        """highway-env's ``lane_distance_to``, its lane coordinates shared by every driver while the roads decide."""
+        coordinates = self.road._coordinates
+        if coordinates is None or not other:
+            return super().lane_distance_to(other, lane)
+        lane = lane or self.lane
+        return coordinates.longitudinal(lane, other) - coordinates.longitudinal(lane, self)
+
     def follow_road(self) -> None:
         """highway-env's ``follow_road``, its lane-end test read from ``past_lane_ends`` while the roads decide."""
         past = self.road._past_end
@@ -314,10 +367,11 @@ def past_lane_ends(drivers: list) -> set[int]:
     until the driver's own ``follow_road``."""
     by_lane: dict = {}
     for driver in drivers:
-        lane = driver.road.network.get_lane(driver.target_lane_index)
-        by_lane.setdefault(id(lane), (lane, []))[1].append(driver)
+        network = driver.road.network
+        by_lane.setdefault((id(network), driver.target_lane_index), (network, []))[1].append(driver)
     past = set()
-    for lane, group in by_lane.values():
+    for (_, index), (network, group) in by_lane.items():
+        lane = network.get_lane(index)
         if not isinstance(lane, VECTORISED_LANES):
             past.update(id(d) for d in group if lane.after_end(d.position))
             continue
@@ -336,8 +390,9 @@ def act_roads(roads: list[FastRoad]) -> None:
     batches: dict = {}
     shared = snapshot(roads)
     past = past_lane_ends([v for road in roads for v in road.vehicles if isinstance(v, BatchedDriver)])
+    coordinates = LaneCoordinates()
     for road in roads:
-        road._snapshot, road._past_end = shared, past
+        road._snapshot, road._past_end, road._coordinates = shared, past, coordinates
     try:
         for road in roads:
             for vehicle in road.vehicles:
@@ -349,7 +404,7 @@ def act_roads(roads: list[FastRoad]) -> None:
             act_batch(drivers)
     finally:
         for road in roads:
-            road._snapshot = road._past_end = None
+            road._snapshot = road._past_end = road._coordinates = None
 
 
 def step_roads(roads: list[FastRoad], dt: float) -> None:

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 from highway_env import utils
-from highway_env.road.lane import StraightLane
 from highway_env.vehicle.behavior import AggressiveVehicle, DefensiveVehicle, IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from envs.ego import EGO_ID
-from envs.fast_road import BatchedDriver
+from envs.fast_road import BatchedDriver, LaneCoordinates, tick_coordinates
 from envs.road import RoadLayout
 from envs.scenarios import BEHAVIOURS, Scenario
 from envs.scene import FRAME_DT
@@ -40,7 +39,7 @@ class IDMDriver(BatchedDriver, IDMVehicle):
     def act_batch(drivers: list[IDMDriver]) -> None:
         """highway-env's ``IDMVehicle.act`` after the lane decision: the lane-centre steering as arrays, the IDM
         acceleration behind the leader on the driver's lane (and on its target lane while it changes)."""
-        coordinates = LaneCoordinates()
+        coordinates = tick_coordinates(drivers)
         steering = lane_steering(drivers, coordinates)
         acc = idm_acceleration(drivers, [d.road.neighbour_vehicles(d, d.lane_index)[0] for d in drivers], coordinates)
         changing = [i for i, d in enumerate(drivers) if d.lane_index != d.target_lane_index]
@@ -82,7 +81,7 @@ class LinearDriver(BatchedDriver):
     @staticmethod
     def act_batch(drivers: list) -> None:
         """``IDMVehicle.act`` with ``LinearVehicle``'s steering and acceleration: their features as arrays."""
-        n, coordinates = len(drivers), LaneCoordinates()
+        n, coordinates = len(drivers), tick_coordinates(drivers)
         future_heading, squared = np.empty(n), np.empty(n)
         lanes = [driver.road.network.get_lane(driver.target_lane_index) for driver in drivers]
         longitudinal, lateral = coordinates.of(lanes, drivers)
@@ -224,7 +223,7 @@ class PlatoonDriver(BatchedDriver, IDMVehicle):
         highway-env's own (``LaneCoordinates``), made once per vehicle and lane.
         The tuning constants are read from each driver's class (the spawner varies only headway and speed)."""
         n = len(drivers)
-        coordinates = LaneCoordinates()
+        coordinates = tick_coordinates(drivers)
         steering = lane_steering(drivers, coordinates)
         front_distance = np.full(n, np.inf)
         fronts, egos, ego_of = [], {}, []
@@ -312,37 +311,6 @@ def idm_acceleration(drivers: list[IDMVehicle], fronts: list, coordinates: LaneC
             2 * np.sqrt(-comfort_max[led] * comfort_min[led]))  # IDMVehicle.desired_gap
         acc[led] -= comfort_max[led] * np.power(wanted / _not_zero(distance), 2)
     return acc
-
-
-class LaneCoordinates:
-    """highway-env's ``lane.local_coordinates(vehicle.position)`` of (lane, vehicle) pairs, each made once in a
-    tick. On a straight lane, all of a lane's vehicles at once: ``np.vecdot`` takes each row's dot product with
-    numpy's own dot routine, the one highway-env's ``np.dot`` calls, so every value is the same float; on other
-    lanes, highway-env's own call."""
-
-    def __init__(self):
-        self._known: dict[tuple[int, int], tuple[float, float]] = {}
-
-    def of(self, lanes: list, vehicles: list) -> tuple[np.ndarray, np.ndarray]:
-        """(longitudinal, lateral), each (N,), of ``vehicles[i]`` on ``lanes[i]``."""
-        known, missing = self._known, {}
-        keys = [(id(lane), id(vehicle)) for lane, vehicle in zip(lanes, vehicles)]
-        for key, lane, vehicle in zip(keys, lanes, vehicles):
-            if key not in known:
-                missing.setdefault(key[0], (lane, {}))[1][key[1]] = vehicle
-        for lane, group in missing.values():
-            if type(lane) is StraightLane:
-                delta = np.array([v.position for v in group.values()], dtype=np.float64) - lane.start
-                known.update(zip(((id(lane), key) for key in group), zip(
-                    np.vecdot(delta, lane.direction).tolist(), np.vecdot(delta, lane.direction_lateral).tolist())))
-            else:
-                known.update(((id(lane), key), lane.local_coordinates(v.position)) for key, v in group.items())
-        return np.array([known[key] for key in keys], dtype=np.float64).reshape(-1, 2).T
-
-    def distances(self, drivers: list, others: list) -> np.ndarray:
-        """``Vehicle.lane_distance_to``: each other's longitudinal coordinate on its driver's lane less the driver's."""
-        lanes = [driver.lane for driver in drivers]
-        return self.of(lanes, others)[0] - self.of(lanes, drivers)[0]
 
 
 def _not_zero(x: np.ndarray) -> np.ndarray:
