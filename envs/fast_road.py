@@ -20,6 +20,8 @@ unchanged bit for bit; the oracle's rollouts and data collection get faster.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from highway_env.road.lane import CircularLane, SineLane, StraightLane
 from highway_env.road.road import Road, RoadNetwork
@@ -30,6 +32,7 @@ ON_LANE_MARGIN_M = 1.0  # highway-env's margin for "on the lane" in its neighbou
 SEPARATION_MARGIN_M = 1e-6  # far above the rounding of a projection, so only sure gaps skip the exact test
 PRECHECK_MARGIN_M = 1e-6  # added to highway-env's collision distance pre-check: only sure misses skip the exact test
 SHORTLIST_MARGIN = 1e-6  # lanes this close to the closest are measured again by highway-env's own code
+LANE_END_MARGIN_M = 1e-6  # drivers this close to where their lane ends are measured again by highway-env's own code
 
 
 VECTORISED_LANES = (StraightLane, CircularLane)  # constant width; other lane kinds take highway-env's loop
@@ -80,15 +83,59 @@ def blocks(sizes) -> tuple[np.ndarray, np.ndarray]:
     return np.where(real, (np.cumsum(sizes) - sizes)[:, None] + width[None, :], 0), real
 
 
-def neighbour_table(lane, positions: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """(2, N) for each of N entities at ``positions`` (N, 2), consecutive groups of ``sizes`` (its road's): the
-    index of the nearest other entity of its group on ``lane`` ahead of it (on a tie the last; -1 if none)
-    and behind it (on a tie the first): highway-env's ``Road.neighbour_vehicles`` for all of them at once,
-    in its loop order."""
+class LaneCoordinates:
+    """highway-env's ``lane.local_coordinates(vehicle.position)`` of (lane, vehicle) pairs, each made once while
+    the roads decide (nothing moves meanwhile). On a straight lane, all of a lane's vehicles at once: ``np.vecdot`` takes each row's dot product with
+    numpy's own dot routine, the one highway-env's ``np.dot`` calls, so every value is the same float; on other
+    lanes, highway-env's own call."""
+
+    def __init__(self):
+        self._known: dict[tuple[int, int], tuple[float, float]] = {}
+
+    def of(self, lanes: list, vehicles: list) -> tuple[np.ndarray, np.ndarray]:
+        """(longitudinal, lateral), each (N,), of ``vehicles[i]`` on ``lanes[i]``."""
+        known, missing = self._known, {}
+        keys = [(id(lane), id(vehicle)) for lane, vehicle in zip(lanes, vehicles)]
+        for key, lane, vehicle in zip(keys, lanes, vehicles):
+            if key not in known:
+                missing.setdefault(key[0], (lane, {}))[1][key[1]] = vehicle
+        for lane, group in missing.values():
+            if type(lane) is StraightLane:
+                delta = np.array([v.position for v in group.values()], dtype=np.float64) - lane.start
+                known.update(zip(((id(lane), key) for key in group), zip(
+                    np.vecdot(delta, lane.direction).tolist(), np.vecdot(delta, lane.direction_lateral).tolist())))
+            else:
+                known.update(((id(lane), key), lane.local_coordinates(v.position)) for key, v in group.items())
+        return np.array([known[key] for key in keys], dtype=np.float64).reshape(-1, 2).T
+
+    def longitudinal(self, lane, vehicle) -> float:
+        """One vehicle's longitudinal coordinate on one lane."""
+        key = (id(lane), id(vehicle))
+        if key not in self._known:
+            self._known[key] = lane.local_coordinates(vehicle.position)
+        return self._known[key][0]
+
+    def distances(self, drivers: list, others: list) -> np.ndarray:
+        """``Vehicle.lane_distance_to``: each other's longitudinal coordinate on its driver's lane less the driver's."""
+        lanes = [driver.lane for driver in drivers]
+        return self.of(lanes, others)[0] - self.of(lanes, drivers)[0]
+
+
+def tick_coordinates(drivers: list) -> LaneCoordinates:
+    """The ``LaneCoordinates`` shared by all the roads deciding now (``act_roads``), else a set of its own."""
+    shared = drivers[0].road._coordinates if drivers else None
+    return LaneCoordinates() if shared is None else shared
+
+
+def neighbour_table(lane, positions: np.ndarray, groups: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(2, N) for each of N entities at ``positions`` (N, 2), in consecutive groups (its road's; ``groups``:
+    their ``blocks``): the index of the nearest other entity of its group on ``lane`` ahead of it (on a tie the
+    last; -1 if none) and behind it (on a tie the first): highway-env's ``Road.neighbour_vehicles`` for all of
+    them at once, in its loop order."""
     s, lateral = lane_coordinates(lane, positions)
     on_lane = ((np.abs(lateral) <= lane.width / 2 + ON_LANE_MARGIN_M)
                & (s >= -lane.VEHICLE_LENGTH) & (s < lane.length + lane.VEHICLE_LENGTH))
-    index, real = blocks(sizes)
+    index, real = groups
     s, on_lane = s[index], on_lane[index] & real  # (R, m): each group's own block
     m = index.shape[1]
     other = on_lane[:, None, :] & ~np.eye(m, dtype=bool)  # row asks, column answers
@@ -96,8 +143,9 @@ def neighbour_table(lane, positions: np.ndarray, sizes: np.ndarray) -> np.ndarra
     behind = other & (s[:, None, :] < s[:, :, None])
     front = m - 1 - np.argmin(np.where(ahead, s[:, None, :], np.inf)[:, :, ::-1], axis=2)
     rear = np.argmax(np.where(behind, s[:, None, :], -np.inf), axis=2)
-    front = np.where(ahead.any(axis=2), np.take_along_axis(index, front, axis=1), -1)
-    rear = np.where(behind.any(axis=2), np.take_along_axis(index, rear, axis=1), -1)
+    road = np.arange(len(index))[:, None]
+    front = np.where(ahead.any(axis=2), index[road, front], -1)
+    rear = np.where(behind.any(axis=2), index[road, rear], -1)
     return np.stack([front[real], rear[real]])
 
 
@@ -115,10 +163,31 @@ def lane_distances(lane, positions: np.ndarray, headings: np.ndarray) -> np.ndar
     return np.abs(lateral) + np.maximum(s - lane.length, 0.0) + np.maximum(-s, 0.0) + np.abs(angle)
 
 
+class StraightLanes:
+    """Several plain straight lanes, measured together: ``lane_distances`` of each, element by element the same
+    arithmetic, as one (lanes, N) array."""
+
+    def __init__(self, lanes: list[StraightLane]):
+        self.start = np.array([lane.start for lane in lanes], dtype=np.float64).reshape(-1, 1, 2)
+        self.direction = np.array([lane.direction for lane in lanes], dtype=np.float64).reshape(-1, 2, 1)
+        self.across = np.array([lane.direction_lateral for lane in lanes], dtype=np.float64).reshape(-1, 2, 1)
+        self.length = np.array([lane.length for lane in lanes], dtype=np.float64)[:, None]
+        self.heading = np.array([lane.heading for lane in lanes], dtype=np.float64)[:, None]
+
+    def distances(self, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        delta = positions[None] - self.start  # (lanes, N, 2)
+        s = delta[..., 0] * self.direction[:, 0] + delta[..., 1] * self.direction[:, 1]
+        lateral = delta[..., 0] * self.across[:, 0] + delta[..., 1] * self.across[:, 1]
+        angle = (headings[None] - self.heading + np.pi) % (2 * np.pi) - np.pi
+        return np.abs(lateral) + np.maximum(s - self.length, 0.0) + np.maximum(-s, 0.0) + np.abs(angle)
+
+
 class FastRoadNetwork(RoadNetwork):
     """A ``RoadNetwork`` whose closest-lane search measures the lanes in plain float arithmetic."""
 
-    _lanes = None  # (lane indexes in highway-env's search order, lanes, whether all are VECTORISED_LANES)
+    # (lane indexes in highway-env's search order, lanes, whether all are VECTORISED_LANES, the rows of the
+    # plain straight ones, their StraightLanes, the other rows)
+    _lanes = None
 
     @classmethod
     def sharing(cls, network: RoadNetwork) -> FastRoadNetwork:
@@ -133,24 +202,39 @@ class FastRoadNetwork(RoadNetwork):
         return self.closest_lanes(np.asarray(position, dtype=np.float64)[None], np.array([heading], np.float64))[0]
 
     def closest_lanes(self, positions: np.ndarray, headings: np.ndarray) -> list:
-        """highway-env's ``get_closest_lane_index`` for N poses, positions (N, 2) and headings (N,): every lane
-        measured at once (``lane_distances``); where another lane comes within a hair of the closest, highway-env's
-        own measure decides, with its tie-breaking (the first closest)."""
+        """highway-env's ``get_closest_lane_index`` for N poses, positions (N, 2) and headings (N,)."""
+        indexes, _, vectorised, *_ = self.lane_table()
+        if not vectorised:
+            return [super(FastRoadNetwork, self).get_closest_lane_index(p, h) for p, h in zip(positions, headings)]
+        return [indexes[i] for i in self.closest_rows(positions, headings).tolist()]
+
+    def lane_table(self) -> tuple:
+        """``_lanes``, made on first use."""
         if self._lanes is None:
             indexes = [(a, b, i) for a, to in self.graph.items() for b, lanes in to.items() for i in range(len(lanes))]
             lanes = [self.get_lane(index) for index in indexes]
-            self._lanes = indexes, lanes, all(isinstance(lane, VECTORISED_LANES) for lane in lanes)
-        indexes, lanes, vectorised = self._lanes
-        if not vectorised:
-            return [super(FastRoadNetwork, self).get_closest_lane_index(p, h) for p, h in zip(positions, headings)]
-        distances = np.stack([lane_distances(lane, positions, headings) for lane in lanes])  # (lanes, N)
+            straight = [row for row, lane in enumerate(lanes) if type(lane) is StraightLane]
+            self._lanes = (indexes, lanes, all(isinstance(lane, VECTORISED_LANES) for lane in lanes), straight,
+                           StraightLanes([lanes[row] for row in straight]),
+                           [row for row in range(len(lanes)) if row not in straight])
+        return self._lanes
+
+    def closest_rows(self, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        """The closest lanes' rows in ``lane_table`` (all VECTORISED_LANES): every lane measured at once
+        (``lane_distances``, the plain straight ones together); where another lane comes within a hair of the
+        closest, highway-env's own measure decides, with its tie-breaking (the first closest)."""
+        _, lanes, _, straight, together, others = self.lane_table()
+        distances = np.empty((len(lanes), len(positions)))  # (lanes, N)
+        distances[straight] = together.distances(positions, headings)
+        for row in others:
+            distances[row] = lane_distances(lanes[row], positions, headings)
         closest = np.argmin(distances, axis=0)
         near = distances <= distances.min(axis=0) + SHORTLIST_MARGIN
         for n in np.flatnonzero(near.sum(axis=0) > 1):
             shortlist = np.flatnonzero(near[:, n])
             exact = [lanes[i].distance_with_heading(positions[n], headings[n]) for i in shortlist]
             closest[n] = shortlist[int(np.argmin(exact))]
-        return [indexes[i] for i in closest]
+        return closest
 
 
 class FastRoad(Road):
@@ -160,6 +244,8 @@ class FastRoad(Road):
         super().__init__(network=FastRoadNetwork.sharing(network or RoadNetwork()), **kwargs)
 
     _snapshot = None  # while the drivers decide (``act_roads``): its roads' ``snapshot``, shared by every search
+    _past_end = None  # meanwhile, too: ``past_lane_ends`` of all the roads' drivers ...
+    _coordinates = None  # ... and the ``LaneCoordinates`` all their drivers share
 
     def act(self) -> None:
         act_roads([self])
@@ -172,17 +258,30 @@ class FastRoad(Road):
         lane = self.network.get_lane(lane_index)
         if self.neighbour_vehicles_connected_lanes or not isinstance(lane, VECTORISED_LANES):
             return super().neighbour_vehicles(vehicle, lane_index)
-        entities, positions, sizes, index, tables = self._snapshot or snapshot([self])
+        entities, positions, groups, index, tables = self._snapshot or snapshot([self])
         if id(vehicle) not in index:  # not on the road: highway-env's own search
             return super().neighbour_vehicles(vehicle, lane_index)
         if id(lane) not in tables:
             tables[id(lane)] = [[entities[k] if k >= 0 else None for k in row]
-                                for row in neighbour_table(lane, positions, sizes).tolist()]
+                                for row in neighbour_table(lane, positions, groups).tolist()]
         fronts, rears = tables[id(lane)]
         return fronts[index[id(vehicle)]], rears[index[id(vehicle)]]
 
     def step(self, dt: float) -> None:
         step_roads([self], dt)
+
+
+IMMUTABLE = frozenset({bool, int, float, str, type(None), np.float64, np.bool_, np.int64})
+
+
+def copy_vehicle(vehicle, memo: dict):
+    """``copy.deepcopy``'s copy of a vehicle, its immutable scalar attributes shared rather than copied one by one
+    (the oracle clones every vehicle once per candidate and cycle)."""
+    twin = object.__new__(type(vehicle))
+    memo[id(vehicle)] = twin
+    twin.__dict__.update({name: value if type(value) in IMMUTABLE else copy.deepcopy(value, memo)
+                          for name, value in vehicle.__dict__.items()})
+    return twin
 
 
 class BatchedDriver:
@@ -198,12 +297,32 @@ class BatchedDriver:
     def prepare(self) -> bool:
         raise NotImplementedError
 
+    def __deepcopy__(self, memo: dict):
+        return copy_vehicle(self, memo)
+
     @staticmethod
     def act_batch(drivers: list) -> None:
         raise NotImplementedError
 
     def before_move(self, dt: float) -> None:
         """The vehicle's own part of a step, before it moves."""
+
+    def lane_distance_to(self, other, lane=None) -> float:
+        """highway-env's ``lane_distance_to``, its lane coordinates shared by every driver while the roads decide."""
+        coordinates = self.road._coordinates
+        if coordinates is None or not other:
+            return super().lane_distance_to(other, lane)
+        lane = lane or self.lane
+        return coordinates.longitudinal(lane, other) - coordinates.longitudinal(lane, self)
+
+    def follow_road(self) -> None:
+        """highway-env's ``follow_road``, its lane-end test read from ``past_lane_ends`` while the roads decide."""
+        past = self.road._past_end
+        if past is None:
+            super().follow_road()
+        elif id(self) in past:
+            self.target_lane_index = self.road.network.next_lane(self.target_lane_index, route=self.route,
+                                                                 position=self.position, np_random=self.road.np_random)
 
     def step(self, dt: float) -> None:
         self.before_move(dt)
@@ -231,14 +350,37 @@ def move(vehicles: list, dt: float) -> None:
         vehicle.speed += vehicle.action["acceleration"] * dt
 
 
-def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, np.ndarray, dict, dict]:
+def snapshot(roads: list[FastRoad]) -> tuple[list, np.ndarray, tuple[np.ndarray, np.ndarray], dict, dict]:
     """What a neighbour search on these roads considers: their vehicles and objects (no landmarks), road by
-    road, the positions (N, 2), how many each road has (R,), each one's index by ``id``, and a cache of each
+    road, the positions (N, 2), the ``blocks`` of each road's, each one's index by ``id``, and a cache of each
     lane's (fronts, rears) of them all (``neighbour_table``, by the lane's ``id``)."""
     per_road = [[v for v in road.vehicles + road.objects if not isinstance(v, Landmark)] for road in roads]
     entities = [v for group in per_road for v in group]
     positions = np.array([v.position for v in entities], dtype=np.float64).reshape(-1, 2)
-    return entities, positions, np.array([len(g) for g in per_road]), {id(v): i for i, v in enumerate(entities)}, {}
+    return entities, positions, blocks([len(g) for g in per_road]), {id(v): i for i, v in enumerate(entities)}, {}
+
+
+def past_lane_ends(drivers: list) -> set[int]:
+    """The ``id``s of the drivers past the end of their target lane (highway-env's ``lane.after_end(position)``,
+    which ``follow_road`` asks), measured at once per lane; within a hair of the end, by highway-env's own code.
+    Nothing moves and no driver changes another's target lane while the roads decide, so each answer holds
+    until the driver's own ``follow_road``."""
+    by_lane: dict = {}
+    for driver in drivers:
+        network = driver.road.network
+        by_lane.setdefault((id(network), driver.target_lane_index), (network, []))[1].append(driver)
+    past = set()
+    for (_, index), (network, group) in by_lane.items():
+        lane = network.get_lane(index)
+        if not isinstance(lane, VECTORISED_LANES):
+            past.update(id(d) for d in group if lane.after_end(d.position))
+            continue
+        s, _ = lane_coordinates(lane, np.array([d.position for d in group], dtype=np.float64).reshape(-1, 2))
+        beyond = s - (lane.length - lane.VEHICLE_LENGTH / 2)
+        past.update(id(group[i]) for i in np.flatnonzero(beyond > LANE_END_MARGIN_M))
+        past.update(id(group[i]) for i in np.flatnonzero(np.abs(beyond) <= LANE_END_MARGIN_M)
+                    if lane.after_end(group[i].position))
+    return past
 
 
 def act_roads(roads: list[FastRoad]) -> None:
@@ -247,8 +389,10 @@ def act_roads(roads: list[FastRoad]) -> None:
     one snapshot of all the roads (each lane's neighbours of every road found at once)."""
     batches: dict = {}
     shared = snapshot(roads)
+    past = past_lane_ends([v for road in roads for v in road.vehicles if isinstance(v, BatchedDriver)])
+    coordinates = LaneCoordinates()
     for road in roads:
-        road._snapshot = shared
+        road._snapshot, road._past_end, road._coordinates = shared, past, coordinates
     try:
         for road in roads:
             for vehicle in road.vehicles:
@@ -260,7 +404,7 @@ def act_roads(roads: list[FastRoad]) -> None:
             act_batch(drivers)
     finally:
         for road in roads:
-            road._snapshot = None
+            road._snapshot = road._past_end = road._coordinates = None
 
 
 def step_roads(roads: list[FastRoad], dt: float) -> None:
@@ -327,6 +471,10 @@ def _update_lanes(roads: list[FastRoad], vehicles: list, position: np.ndarray, h
         networks.setdefault(id(road.network), (road.network, []))[1].append(np.arange(start[r], start[r + 1]))
     for network, parts in networks.values():
         rows = np.concatenate(parts)
-        for k, lane_index in zip(rows, network.closest_lanes(position[rows], heading[rows])):
-            vehicles[k].lane_index = lane_index
-            vehicles[k].lane = network.get_lane(lane_index)
+        indexes, lanes, vectorised, *_ = network.lane_table()
+        if not vectorised:
+            for k, lane_index in zip(rows.tolist(), network.closest_lanes(position[rows], heading[rows])):
+                vehicles[k].lane_index, vehicles[k].lane = lane_index, network.get_lane(lane_index)
+            continue
+        for k, lane in zip(rows.tolist(), network.closest_rows(position[rows], heading[rows]).tolist()):
+            vehicles[k].lane_index, vehicles[k].lane = indexes[lane], lanes[lane]
