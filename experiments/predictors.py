@@ -174,8 +174,9 @@ def model_table(results: list[dict], plan: str = "rough") -> str:
     scenario_names = list(dict.fromkeys(r["scenario"] for r in rows))
     by_key = {(r["scenario"], r["model"]): r for r in rows}
     lines = ["| model | " + " | ".join(f"{s} RMSE / NLL avg" for s in scenario_names)
-             + " | mean RMSE avg | lane-change recall, pooled | merge sensitivity, reactive (true diff.) |",
-             "|" + " --- |" * (len(scenario_names) + 4)]
+             + " | mean RMSE avg | lane-change recall, pooled | merge sensitivity, reactive (true diff.) "
+             "| sensitivity / true diff., mean over the scenarios with branches |",
+             "|" + " --- |" * (len(scenario_names) + 5)]
     for model in dict.fromkeys(r["model"] for r in rows):
         cells = [by_key[(s, model)] for s in scenario_names]
         confusion = np.sum([np.asarray(r["lateral_confusion"]) for r in cells], axis=0)
@@ -183,9 +184,12 @@ def model_table(results: list[dict], plan: str = "rough") -> str:
         merge = by_key.get(("merge", model), {})
         sens = (f"{_cell(merge.get('cf_sensitivity_error_reactive_m'))} "
                 f"({_cell(merge.get('cf_true_difference_reactive_m'))})")
+        ratios = [r["cf_sensitivity_error_reactive_m"] / r["cf_true_difference_reactive_m"] for r in cells
+                  if r.get("cf_sensitivity_error_reactive_m") is not None]
         lines.append(f"| {model} | " + " | ".join(f"{sum(r['rmse_m']) / 5:.2f} / {sum(r['nll']) / 5:.2f}" for r in cells)
                      + f" | {np.mean([sum(r['rmse_m']) / 5 for r in cells]):.2f} | "
-                     f"{hits / changes:.2f} ({int(hits)} of {int(changes)}) | {sens} |")
+                     f"{hits / changes:.2f} ({int(hits)} of {int(changes)}) | {sens} "
+                     f"| {_cell(np.mean(ratios) if ratios else None)} ({', '.join(f'{x:.2f}' for x in ratios)}) |")
     return "\n".join(lines)
 
 

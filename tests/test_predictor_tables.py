@@ -41,11 +41,13 @@ def test_model_table_pools_lane_changes_over_scenarios_and_averages_their_rmse()
     def result(model, scenario, rmse, confusion):
         return {"model": model, "plan": "rough", "scenario": scenario, "rmse_m": [rmse] * 5, "nll": [1.0] * 5,
                 "lateral_confusion": confusion}
-    results = [result("cit", "merge", 2.0, [[90, 0, 0], [1, 3, 0], [0, 0, 0]]),
+    branched = {"cf_sensitivity_error_reactive_m": 1.5, "cf_true_difference_reactive_m": 3.0}
+    results = [{**result("cit", "merge", 2.0, [[90, 0, 0], [1, 3, 0], [0, 0, 0]]), **branched},
                result("cit", "highway", 4.0, [[80, 5, 0], [0, 0, 0], [2, 0, 2]]),
                {**result("cit", "merge", 9.0, [[0, 0, 0]] * 3), "plan": "full"}]
     row = predictors.model_table(results).splitlines()[2]
-    assert row.startswith("| cit | 2.00 / 1.00 | 4.00 / 1.00 | 3.00 | 0.62 (5 of 8) |")
+    assert row.startswith("| cit | 2.00 / 1.00 | 4.00 / 1.00 | 3.00 | 0.62 (5 of 8) | 1.50 (3.00) |")
+    assert row.endswith("| 0.50 (0.50) |")  # the sensitivity relative to the true difference, where there are branches
 
 
 @pytest.mark.slow
