@@ -48,13 +48,14 @@ def reference_rates(name: str, episodes: int, first_seed: int) -> dict:
     }
 
 
-def collection_rate(name: str, episodes: int, workers: int, counterfactual: int) -> dict:
+def collection_rate(name: str, episodes: int, workers: int, counterfactual: int, candidate_share: float) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / f"{name}.citsim"
         start = time.perf_counter()
         subprocess.run([sys.executable, "-m", "citsim", "collect", "--scenario", name, "--episodes", str(episodes),
                         "--seed", "900000", "--out", str(out), "--workers", str(workers),
-                        "--counterfactual", str(counterfactual)], check=True, capture_output=True)
+                        "--counterfactual", str(counterfactual), "--candidate-share", str(candidate_share)],
+                       check=True, capture_output=True)
         elapsed = time.perf_counter() - start
         reader = DatasetReader(out)
         spread = reader.metadata.get("counterfactual", {})
@@ -69,6 +70,9 @@ def main() -> int:
     parser.add_argument("--collect-episodes", type=int, default=8)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--counterfactual", type=int, default=3)
+    parser.add_argument("--candidate-share", type=float, default=0.5,
+                        help="share of the branches that follow a planner candidate (default: 0.5, as the "
+                             "prediction data of experiments/predictors.py)")
     parser.add_argument("--scenarios", default=",".join(BUILTINS))
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
@@ -76,7 +80,8 @@ def main() -> int:
     report = {}
     for name in args.scenarios.split(","):
         report[name] = {**reference_rates(name, args.episodes, args.seed),
-                        **collection_rate(name, args.collect_episodes, args.workers, args.counterfactual)}
+                        **collection_rate(name, args.collect_episodes, args.workers, args.counterfactual,
+                                           args.candidate_share)}
         if not args.json:
             print(name, json.dumps(report[name]), flush=True)
     machine["after"] = reference()
