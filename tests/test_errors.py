@@ -287,3 +287,12 @@ def test_run_with_nan_weights_is_refused_not_labelled_cit(files, capsys):
     error_line(["run", "--planner", "cit", "--checkpoint", str(folder), "--no-record", "--out", str(files / "o")],
                capsys, str(folder), "NaN or infinite values in tensor")
     assert not (files / "o").exists()
+
+
+def test_help_of_the_tool_and_of_every_command_prints(capsys):
+    from citsim.app.cli import COMMANDS
+    for argv in [["--help"]] + [[name, "--help"] for name in COMMANDS]:
+        with pytest.raises(SystemExit) as stop:
+            main(argv)
+        assert stop.value.code == 0, argv
+        assert "usage: citsim" in capsys.readouterr().out

@@ -45,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(module_name)
-        sub_parser = sub.add_parser(name, help=module.__doc__.splitlines()[0], description=module.__doc__)
+        text = module.__doc__.replace("%", "%%")  # argparse formats help texts with %
+        sub_parser = sub.add_parser(name, help=text.splitlines()[0], description=text)
         module.register(sub_parser)
         sub_parser.set_defaults(handler=module.main)
     return parser
