@@ -45,6 +45,7 @@ class RoadLayout:
     exit_x: tuple[float, float] | None = None  # exit: the exit lane spans these x
     side_lane_centre: Callable[[np.ndarray], np.ndarray] | None = None  # y(x) of the ramp or exit lane
     lane_width: float = LANE_WIDTH  # m, every lane's
+    lane_end_clearance_m: float = 0.0  # an ending lane's obstacle reaches this far before its end (half its length)
 
     def lane_number(self, lane_index) -> int:
         _from, _to, _id = lane_index
@@ -147,7 +148,8 @@ def _merge_road(scenario: Scenario, np_random) -> RoadLayout:
 
     return RoadLayout(road, n, lane_offsets={("j", "k"): n, ("k", "b"): n}, traffic_destination="d",
                       x_min=-MERGE_UPSTREAM, x_max=scenario.road_length_m,
-                      merge_lane_end_x=lane_end, side_lane_centre=ramp_centre, lane_width=w)
+                      merge_lane_end_x=lane_end, side_lane_centre=ramp_centre, lane_width=w,
+                      lane_end_clearance_m=Obstacle.LENGTH / 2)
 
 
 LANE_DROP_START = 0.0  # lane_drop: the ending lane runs beside the main road from here
@@ -170,7 +172,8 @@ def _lane_drop_road(scenario: Scenario, np_random) -> RoadLayout:
     road.objects.append(Obstacle(road, ending.position(ending.length, 0)))
     return RoadLayout(road, n, traffic_destination="c", x_min=LANE_DROP_START,
                       x_max=scenario.road_length_m, merge_lane_end_x=end, merge_zone_start_x=LANE_DROP_START,
-                      side_lane_centre=lambda x: np.full_like(np.asarray(x, dtype=np.float64), n * w), lane_width=w)
+                      side_lane_centre=lambda x: np.full_like(np.asarray(x, dtype=np.float64), n * w), lane_width=w,
+                      lane_end_clearance_m=Obstacle.LENGTH / 2)
 
 
 def _exit_road(scenario: Scenario, np_random) -> RoadLayout:

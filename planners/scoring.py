@@ -285,7 +285,7 @@ def road_inputs(layout: RoadLayout, positions: np.ndarray, target_lane: np.ndarr
     centres = np.stack([layout.lane_centre_y(int(lane), x) for lane in lanes])  # (L, K, F)
     nearest = np.argmin(np.abs(centres - y), axis=0)
     distance = np.take_along_axis(np.abs(centres - y), nearest[None], axis=0)[0]
-    front = x + ego_length / 2
+    front = x + ego_length / 2 + layout.lane_end_clearance_m  # where the front meets an ending lane's obstacle
     exists = np.array([layout.lane_exists(int(lane), float(xf)) for lane, xf in zip(nearest.ravel(), front.ravel())])
     offroad = (distance > layout.lane_width / 2 + 0.5) | ~exists.reshape(x.shape)
     final = nearest[:, -1]

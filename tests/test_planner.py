@@ -263,3 +263,18 @@ def test_running_into_the_lane_end_is_a_certain_collision():
     cruise = [i for i, label in enumerate(labels) if label == "keep/cruise"]
     assert cruise and on_ramp[cruise[0]] and decision.scores.risk[cruise[0]] > 0.99
     assert decision.scores.risk[labels.index("keep/hard_brake")] < 0.5
+
+
+@pytest.mark.parametrize("scenario", ["merge", "lane_drop"])
+def test_a_front_inside_the_lane_end_obstacle_is_off_the_road(scenario):
+    """highway-env's obstacle closing the ending lane is centred on its end: its near face is half its length before."""
+    from highway_env.vehicle.objects import Obstacle
+
+    layout = build_road(builtin(scenario), np.random.RandomState(0))
+    end, ego_length = layout.merge_lane_end_x, 5.0
+    fronts = end - np.array([Obstacle.LENGTH / 2 + 0.2, Obstacle.LENGTH / 2 - 0.2])  # just short of it, inside it
+    x = (fronts - ego_length / 2)[None]
+    y = layout.side_lane_centre(x)
+    ramp = np.array([layout.main_lanes])
+    offroad = road_inputs(layout, np.stack([x, y], -1), ramp, ego_length, goal_lanes(layout))[1]
+    assert offroad.tolist() == [[0.0, 1.0]]
