@@ -121,21 +121,31 @@ class World:
         self._record()
 
     def _pair_collisions(self, newly) -> list[Collision]:
-        """Pair each newly crashed vehicle with the nearest newly crashed one (or an obstacle)."""
+        """Pair each newly crashed vehicle with what it hit: the nearest newly crashed vehicle, unless an
+        obstacle is nearer; alone, the nearer of the nearest obstacle and the nearest wreck (a vehicle
+        crashed before, which it ran into)."""
         out, seen = [], set()
         obstacles = [o for o in self.road.objects if isinstance(o, Obstacle)]
+        fresh = {id(v) for v in newly}
+        wrecks = [o for o in self.road.vehicles if o.crashed and id(o) not in fresh]
         for v in newly:
             if id(v) in seen:
                 continue
+
+            def distance(o) -> float:
+                return float(np.linalg.norm(o.position - v.position))
+
             others = [o for o in newly if o is not v and id(o) not in seen]
-            near_obstacle = min((np.linalg.norm(o.position - v.position) for o in obstacles), default=np.inf)
-            partner = min(others, key=lambda o: np.linalg.norm(o.position - v.position), default=None)
-            if partner is not None and np.linalg.norm(partner.position - v.position) <= near_obstacle:
+            near_obstacle = min(map(distance, obstacles), default=np.inf)
+            partner = min(others, key=distance, default=None)
+            if partner is not None and distance(partner) <= near_obstacle:
                 seen.update({id(v), id(partner)})
                 out.append(Collision(self.time_s + FRAME_DT, (v.citsim_id, partner.citsim_id)))
-            else:
-                seen.add(id(v))
-                out.append(Collision(self.time_s + FRAME_DT, (v.citsim_id, OBSTACLE_ID)))
+                continue
+            seen.add(id(v))
+            wreck = min(wrecks, key=distance, default=None)
+            hit = wreck.citsim_id if wreck is not None and distance(wreck) < near_obstacle else OBSTACLE_ID
+            out.append(Collision(self.time_s + FRAME_DT, (v.citsim_id, hit)))
         return out
 
     def _record(self) -> None:

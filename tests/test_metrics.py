@@ -126,6 +126,20 @@ def test_driving_into_the_lane_end_is_at_fault():
     assert (m["latency_p50_ms"], m["latency_max_ms"], m["fallbacks"]) == (20.0, 30.0, 1)
 
 
+def test_running_into_a_wreck_names_the_wreck_and_judges_the_vehicle_collision():
+    episode = Episode(load_scenario("highway"), 0, ego="tracker")
+    ego = episode.world.ego
+    ahead = [v for v in episode.world.road.vehicles
+             if v is not ego and v.position[0] > ego.position[0] and abs(v.position[1] - ego.position[1]) < 1.0]
+    wreck = min(ahead, key=lambda v: v.position[0])  # the next car in the ego's lane ...
+    wreck.crashed, wreck.speed = True, 0.0  # ... crashed before the ego comes: not among a frame's newly crashed
+    episode.execute(episode.world.lane_keep_plan(speed=30.0), 10.0)
+    assert [c.ids for c in episode.ego_collisions] == [(ego.citsim_id, wreck.citsim_id)]
+    m = metrics.episode_metrics(episode, {})
+    assert m["collided_with"] == [wreck.citsim_id]
+    assert m["at_fault_collision"] and m["collision_kind"] == "ego_rear_ended_other"
+
+
 def test_metrics_need_a_finished_episode():
     with pytest.raises(ValueError, match="finished"):
         metrics.episode_metrics(Episode(load_scenario("merge"), 0), {})
