@@ -254,14 +254,18 @@ def padded(vehicles: int) -> int:
     return max(VEHICLE_BUCKET, -(-vehicles // VEHICLE_BUCKET) * VEHICLE_BUCKET)
 
 
-def top_modes(prediction: Prediction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Probabilities (K, N, m), means and sigmas (K, N, m, F, 2) of each vehicle's m most probable modes.
-
-    m is the most modes any candidate x vehicle holds above MODE_MIN_PROB, rounded up to MODE_BUCKETS.
-    """
-    prob = prediction.mode_prob
+def kept_modes(prob: np.ndarray) -> int:
+    """m: the most modes any candidate x vehicle of ``prob`` (K, N, M) holds above MODE_MIN_PROB, rounded up to
+    MODE_BUCKETS (1 when there are no rows)."""
     needed = int((prob >= MODE_MIN_PROB).sum(axis=-1).max()) if prob.size else 1
-    m = next(b for b in MODE_BUCKETS if b >= max(needed, 1))
+    return next(b for b in MODE_BUCKETS if b >= max(needed, 1))
+
+
+def top_modes(prediction: Prediction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Probabilities (K, N, m), means and sigmas (K, N, m, F, 2) of each vehicle's m most probable modes
+    (m: ``kept_modes``)."""
+    prob = prediction.mode_prob
+    m = kept_modes(prob)
     order = np.argsort(-prob, axis=-1, kind="stable")[..., :m]
     k, n, modes = prob.shape
     rows = (np.arange(k * n)[:, None] * modes + order.reshape(k * n, m)).ravel()  # whole (F, 2) blocks
