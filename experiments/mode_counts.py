@@ -86,8 +86,9 @@ class CountingPredictor(Predictor):
             inner.num_modes
         self.answers: list[np.ndarray] = []
 
-    def predict(self, scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
-        prediction = self.inner.predict(scene, plans, targets)
+    def predict(self, scene, plans: np.ndarray, targets: np.ndarray | None = None, *,
+                min_mode_prob: float = 0.0) -> Prediction:
+        prediction = self.inner.predict(scene, plans, targets, min_mode_prob=min_mode_prob)
         self.answers.append(prediction.mode_prob)
         return prediction
 

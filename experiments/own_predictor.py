@@ -32,8 +32,9 @@ class ConstantAcceleration(Predictor):
     SIGMA_GROWTH = np.array([0.8, 0.3])  # m/s: the spread along x, y grows with the horizon
     MIN_SIGMA = 0.1  # m
 
-    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
-        plans = check_inputs(scene, plans)
+    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None, *,
+                min_mode_prob: float = 0.0) -> Prediction:
+        plans = check_inputs(scene, plans, min_mode_prob)  # one mode: nothing to leave out
         targets = default_targets(scene) if targets is None else np.asarray(targets, dtype=np.int64)
         mean = self.paths(scene, targets)  # (N, F, 2)
         n, k = len(targets), len(plans)

@@ -25,7 +25,7 @@ from planners.fallback import brake_in_lane, report
 from planners.proposal import CATALOGUE, FRAME_TIMES, LATERAL, EgoState, Proposals, propose
 from planners.query import query
 from planners.refine import Refined, RefineError, TrajectoryRefiner
-from planners.scoring import MODE_BUCKETS, CostModel, Scores, goal_lanes, road_inputs
+from planners.scoring import MODE_BUCKETS, MODE_MIN_PROB, CostModel, Scores, goal_lanes, road_inputs
 
 STAGES = ("scene", "propose", "refine", "predict", "score", "total")
 
@@ -102,7 +102,7 @@ class Planner:
                                                    ego.acceleration, scene.time_s, self._lane_lines(proposals),
                                                    proposals.emergency)
             lap("refine")
-            decision.prediction = query(self.predictor, scene, decision.refined.position)
+            decision.prediction = query(self.predictor, scene, decision.refined.position, MODE_MIN_PROB)
             lap("predict")
             decision.scores = self._score(scene, ego, proposals, decision.refined, decision.prediction)
             lap("score")

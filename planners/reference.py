@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from citsim.predictors.base import (MIN_SIGMA, NUM_MODES, ConstantVelocity, Prediction, Predictor, check_inputs,
-                                    mode_index)
+                                    check_min_mode_prob, mode_index)
 from envs.plan import PLAN_TIMES, PLAN_WAYPOINTS, Plan
 from envs.scene import FUTURE_FRAMES, Scene
 from envs.world import World, step_frames
@@ -43,13 +43,16 @@ class OracleResponses(Predictor):
         self.episode = episode
         self.sigma_m = sigma_m
 
-    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
-        """The responses to rough plans (K, 5, 2), relative to the Scene's origin."""
-        return self._rollout(scene, check_inputs(scene, plans), PLAN_TIMES, targets)
+    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None, *,
+                min_mode_prob: float = 0.0) -> Prediction:
+        """The responses to rough plans (K, 5, 2), relative to the Scene's origin (one mode: ``min_mode_prob``
+        leaves nothing out)."""
+        return self._rollout(scene, check_inputs(scene, plans, min_mode_prob), PLAN_TIMES, targets)
 
-    def predict_trajectories(self, scene: Scene, trajectories: np.ndarray,
-                             targets: np.ndarray | None = None) -> Prediction:
+    def predict_trajectories(self, scene: Scene, trajectories: np.ndarray, targets: np.ndarray | None = None, *,
+                             min_mode_prob: float = 0.0) -> Prediction:
         """The responses to dense 5 Hz trajectories (K, 25, 2), relative to the Scene's origin."""
+        check_min_mode_prob(min_mode_prob)
         trajectories = np.asarray(trajectories, dtype=np.float64)
         if trajectories.shape[1:] != (FUTURE_FRAMES, 2) or not np.all(np.isfinite(trajectories)):
             raise ValueError(f"trajectories must be finite (K, {FUTURE_FRAMES}, 2), got {trajectories.shape}")
@@ -109,13 +112,15 @@ class MarginalOracle(Predictor):
     def __init__(self, episode, sigma_m: float = ORACLE_SIGMA_M):
         self.responses = OracleResponses(episode, sigma_m)
 
-    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
+    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None, *,
+                min_mode_prob: float = 0.0) -> Prediction:
         """The lane-keep future, repeated for each of the rough plans (K, 5, 2)."""
-        return self._for_each(self._lane_keep(scene, targets), len(check_inputs(scene, plans)))
+        return self._for_each(self._lane_keep(scene, targets), len(check_inputs(scene, plans, min_mode_prob)))
 
-    def predict_trajectories(self, scene: Scene, trajectories: np.ndarray,
-                             targets: np.ndarray | None = None) -> Prediction:
+    def predict_trajectories(self, scene: Scene, trajectories: np.ndarray, targets: np.ndarray | None = None, *,
+                             min_mode_prob: float = 0.0) -> Prediction:
         """The lane-keep future, repeated for each of the dense trajectories (K, 25, 2)."""
+        check_min_mode_prob(min_mode_prob)
         return self._for_each(self._lane_keep(scene, targets), len(trajectories))
 
     def _lane_keep(self, scene: Scene, targets: np.ndarray | None) -> Prediction:

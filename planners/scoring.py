@@ -48,7 +48,7 @@ HORIZON_S = FUTURE_FRAMES * FRAME_DT
 FAR_M = 1e4  # padding rows sit this far away
 VEHICLE_BUCKET = 8  # vehicle counts are padded to a multiple of this (one compiled Function per size)
 MODE_BUCKETS = (1, 3, NUM_MODES)  # the most probable modes kept per vehicle, rounded up to one of these
-MODE_MIN_PROB = 1e-3  # modes less likely than this (for every candidate and vehicle) are left out
+MODE_MIN_PROB = 1e-3  # a mode less likely than this weighs 0 (the rest renormalised); predictors need not decode it
 
 
 @dataclass(frozen=True)
@@ -261,10 +261,17 @@ def kept_modes(prob: np.ndarray) -> int:
     return next(b for b in MODE_BUCKETS if b >= max(needed, 1))
 
 
+def mode_weights(prob: np.ndarray) -> np.ndarray:
+    """The weights the cost gives the modes of ``prob`` (K, N, M), every predictor's alike: 0 below MODE_MIN_PROB,
+    the others' probabilities renormalised to sum 1 (a row always holds one mode of at least 1 / M)."""
+    kept = np.where(prob >= MODE_MIN_PROB, prob.astype(np.float64), 0.0)
+    return kept / kept.sum(axis=-1, keepdims=True)
+
+
 def top_modes(prediction: Prediction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Probabilities (K, N, m), means and sigmas (K, N, m, F, 2) of each vehicle's m most probable modes
-    (m: ``kept_modes``)."""
-    prob = prediction.mode_prob
+    """Weights (K, N, m; ``mode_weights``), means and sigmas (K, N, m, F, 2) of each vehicle's m most probable
+    modes (m: ``kept_modes``)."""
+    prob = mode_weights(prediction.mode_prob)
     m = kept_modes(prob)
     order = np.argsort(-prob, axis=-1, kind="stable")[..., :m]
     k, n, modes = prob.shape

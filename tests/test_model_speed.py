@@ -153,8 +153,8 @@ def test_the_traced_forward_matches_the_network_at_other_sizes(name):
 
 def test_a_trace_that_would_keep_its_sizes_is_refused():
     class SizedByLen(ConditionalNet):  # len() is a constant in a trace: the size it was traced at
-        def forward(self, inp):
-            out = super().forward(inp)
+        def forward(self, inp, min_mode_prob=0.0):
+            out = super().forward(inp, min_mode_prob)
             return {**out, "mean": out["mean"] * len(inp.target_scene)}
 
     with pytest.raises(RuntimeError, match="traced mean differs from the network's"):

@@ -26,8 +26,8 @@ from citsim.predictors.base import ConstantVelocity
 class NanPredictor(ConstantVelocity):
     name = "nan_predictor"
 
-    def predict(self, scene, plans, targets=None):
-        p = super().predict(scene, plans, targets)
+    def predict(self, scene, plans, targets=None, *, min_mode_prob=0.0):
+        p = super().predict(scene, plans, targets, min_mode_prob=min_mode_prob)
         return type(p)(p.targets, np.full_like(p.mean, np.nan), p.sigma, p.rho, p.mode_prob)
 
 

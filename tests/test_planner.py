@@ -96,7 +96,7 @@ def test_every_candidate_blocked_triggers_the_fallback(layout):
 class Failing(Predictor):
     name = "failing"
 
-    def predict(self, scene, plans, targets=None):
+    def predict(self, scene, plans, targets=None, *, min_mode_prob=0.0):
         raise RuntimeError("model exploded")
 
 

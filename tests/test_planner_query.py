@@ -22,9 +22,9 @@ class Recording(ConstantVelocity):
     def __init__(self):
         self.calls = []
 
-    def predict(self, scene, plans, targets=None):
+    def predict(self, scene, plans, targets=None, *, min_mode_prob=0.0):
         self.calls.append((np.asarray(plans).shape, np.asarray(targets).tolist()))
-        return super().predict(scene, plans, targets)
+        return super().predict(scene, plans, targets, min_mode_prob=min_mode_prob)
 
 
 def test_one_batched_call_covers_the_area_and_constant_velocity_the_rest():
@@ -63,10 +63,10 @@ def test_a_predictor_breaking_the_contract_is_named_with_what_was_wrong(defect, 
     class Broken(ConstantVelocity):
         name = "broken"
 
-        def predict(self, scene, plans, targets=None):
+        def predict(self, scene, plans, targets=None, *, min_mode_prob=0.0):
             if defect == "raises":
                 raise RuntimeError("model offline")
-            p = super().predict(scene, plans, targets)
+            p = super().predict(scene, plans, targets, min_mode_prob=min_mode_prob)
             mean, prob = p.mean.copy(), p.mode_prob.copy()
             if defect == "nan":
                 mean[0, 0, 0, 3, 1] = np.nan

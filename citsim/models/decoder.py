@@ -28,6 +28,12 @@ With ``modes_apart`` (the conditional models, whose K x T rows are many) the
 modes run one after another, each a sixth of the rows, so that a step's gates
 stay in the cache (5-10 % less time for the LSTM than all rows at once); a
 marginal model's T rows run at once (six times the operations cost more there).
+
+With ``min_mode_prob`` > 0 only the (row, mode) pairs whose probability reaches it (and every row's most
+probable mode) run the LSTM, gathered into one batch; a left-out mode gets log-probability -inf and its
+row's most probable mode's mean, sigma and rho, and the kept modes' log-probabilities are renormalised
+(``citsim.predictors.base``). The kept pairs' outputs are the full decoder's (to float rounding: the batch
+differs). 0 (the default, and training's) runs every mode as before.
 """
 
 from __future__ import annotations
@@ -91,8 +97,18 @@ class ManeuverDecoder(nn.Module):
             states.append(h)
         return self.out(torch.stack(states))
 
-    def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> dict[str, torch.Tensor]:
-        """z (B, in_dim); position, velocity (B, 2) now -> mean (B, 6, 25, 2), sigma, rho, mode_logp (B, 6)."""
+    def _gaussian(self, o: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        """LSTM outputs (steps, R, frames_per_step * 5) and each row's position, velocity (R, 2) ->
+        (5, R, 25): mean x, y, sigma x, y, rho per frame."""
+        o = o.view(self.steps, o.shape[1], -1, GAUSS_PARAMS).permute(3, 1, 0, 2).reshape(GAUSS_PARAMS, -1,
+                                                                                        FUTURE_FRAMES)
+        mean = position.T[:, :, None] + torch.cumsum(o[:2] + (velocity * FRAME_DT).T[:, :, None], dim=2)
+        return torch.cat([mean, self.sigma_floor[:, 0] + torch.exp(o[2:4]), RHO_MAX * torch.tanh(o[4:])])
+
+    def forward(self, z: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor,
+                min_mode_prob: float = 0.0) -> dict[str, torch.Tensor]:
+        """z (B, in_dim); position, velocity (B, 2) now -> mean (B, 6, 25, 2), sigma, rho, mode_logp (B, 6);
+        modes less probable than ``min_mode_prob`` left out (module docstring)."""
         b = z.shape[0]
         lat = torch.log_softmax(self.lateral(z), -1)
         lon = torch.log_softmax(self.longitudinal(z), -1)
@@ -104,19 +120,28 @@ class ManeuverDecoder(nn.Module):
         gates = gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))  # (4, B, H)
         code_gates = gate_major(F.linear(self.codes, self.gates_code.weight))  # (4, 6, H)
         w_hidden = gate_major(self.gates_hidden)  # (4, H, H)
-        if self.modes_apart:  # (steps, B, 6, frames_per_step * 5)
-            o = torch.stack([self._run_lstm(gates + code_gates[:, m, None], w_hidden) for m in range(NUM_MODES)], 2)
+        if min_mode_prob > 0:
+            best = mode_logp.argmax(1)
+            kept = (mode_logp.exp() >= min_mode_prob) | F.one_hot(best, NUM_MODES).bool()  # (B, 6)
+            row, mode = torch.nonzero(kept, as_tuple=True)  # the kept pairs, row-major
+            o = self._run_lstm(gates[:, row] + code_gates[:, mode], w_hidden)  # (steps, pairs, ...)
+            pairs = self._gaussian(o, position[row], velocity[row])  # (5, pairs, 25)
+            pair_of = torch.cumsum(kept.flatten(), 0).view(b, NUM_MODES) - 1  # each kept (row, mode)'s pair
+            source = torch.where(kept, pair_of, pair_of.gather(1, best[:, None]))  # a left-out one: its row's best
+            params = pairs[:, source]  # (5, B, 6, 25)
+            mode_logp = torch.log_softmax(mode_logp.masked_fill(~kept, float("-inf")), -1)
         else:
-            o = self._run_lstm((gates[:, :, None] + code_gates[:, None]).flatten(1, 2), w_hidden)
-        o = o.view(self.steps, b, NUM_MODES, -1, GAUSS_PARAMS)
-        o = o.permute(4, 1, 2, 0, 3).reshape(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)  # contiguous per parameter
-        step = o[:2] + (velocity * FRAME_DT).T[:, :, None, None]
-        mean = position.T[:, :, None, None] + torch.cumsum(step, dim=3)
-        sigma = self.sigma_floor[:, 0] + torch.exp(o[2:4])
+            if self.modes_apart:  # (steps, B x 6, frames_per_step * 5)
+                o = torch.stack([self._run_lstm(gates + code_gates[:, m, None], w_hidden)
+                                 for m in range(NUM_MODES)], 2).flatten(1, 2)
+            else:
+                o = self._run_lstm((gates[:, :, None] + code_gates[:, None]).flatten(1, 2), w_hidden)
+            params = self._gaussian(o, position.repeat_interleave(NUM_MODES, 0),
+                                    velocity.repeat_interleave(NUM_MODES, 0)).view(GAUSS_PARAMS, b, NUM_MODES, -1)
         return {
-            "mean": mean.permute(1, 2, 3, 0).contiguous(),
-            "sigma": sigma.permute(1, 2, 3, 0).contiguous(),
-            "rho": RHO_MAX * torch.tanh(o[4]),
+            "mean": params[:2].permute(1, 2, 3, 0).contiguous(),
+            "sigma": params[2:4].permute(1, 2, 3, 0).contiguous(),
+            "rho": params[4],
             "mode_logp": mode_logp,
             "lat_logp": lat,
             "lon_logp": lon,

@@ -22,7 +22,8 @@ Forward pass for T targets and K ego plans (outputs batched as K x T):
 5. Fusion (``use_fusion``): every target's Z at its position in the
    ego-centric grid (one grid per scene x plan), the fusion FCN, and the
    target's own cell read back and appended: Z+ = [Z, fused].
-6. Maneuver heads and the LSTM (128) Gaussian decoder.
+6. Maneuver heads and the LSTM (128) Gaussian decoder, which may leave the modes less probable than
+   ``min_mode_prob`` undecoded (``citsim.models.decoder``).
 
 The predictor runs the forward as a trace (``citsim.models.traced``): every size comes from a tensor's
 shape (``x.shape[0]``, never ``len(x)``, which a trace keeps as a constant) and branches depend only on
@@ -190,8 +191,9 @@ class ConditionalNet(nn.Module):
             z = z + (term if factor is None else factor * term)
         return z
 
-    def forward(self, inp: ModelInput) -> dict[str, torch.Tensor]:
-        """Outputs shaped (K, T, ...): mean (K, T, 6, 25, 2), sigma, rho (K, T, 6, 25), mode_logp (K, T, 6)."""
+    def forward(self, inp: ModelInput, min_mode_prob: float = 0.0) -> dict[str, torch.Tensor]:
+        """Outputs shaped (K, T, ...): mean (K, T, 6, 25, 2), sigma, rho (K, T, 6, 25), mode_logp (K, T, 6);
+        modes less probable than ``min_mode_prob`` left undecoded (``citsim.models.decoder``)."""
         s = self.spec
         k = inp.num_plans if s.conditional else 1
         ts, ta = inp.target_scene, inp.target_agent
@@ -227,7 +229,7 @@ class ConditionalNet(nn.Module):
         if self.fusion is not None:
             grid_id = (torch.arange(k)[:, None] * inp.agent_mask.shape[0] + ts[None]).reshape(-1)
             z = torch.cat([z, self.fusion(z, grid_id, tar_pos, k * inp.agent_mask.shape[0], s.cell_m)], 1)
-        out = self.decoder(z, tar_pos, inp.velocity[ts, ta].repeat(k, 1))
+        out = self.decoder(z, tar_pos, inp.velocity[ts, ta].repeat(k, 1), min_mode_prob)
         out = {name: v.view(k, n_targets, *v.shape[1:]) for name, v in out.items()}
         if k != inp.num_plans:  # marginal model: the same answer for every plan
             out = {name: v.expand(inp.num_plans, *v.shape[1:]) for name, v in out.items()}

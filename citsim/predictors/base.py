@@ -5,6 +5,14 @@ ego plans, how will each target vehicle move over the next 5 s? The answer
 is a ``Prediction``: 6 maneuver modes (3 lateral x 2 longitudinal) per
 candidate x target, each a bivariate Gaussian per 0.2 s frame, plus the
 mode probabilities. Positions are metres relative to the Scene's origin.
+
+``min_mode_prob`` (every ``predict``'s keyword, default 0: every mode) lets a
+predictor leave the unlikely modes undecoded: a mode whose probability is
+below it may come back with probability exactly 0 and the mean, sigma and rho
+of its row's most probable mode (so every consumer stays finite), the kept
+modes' probabilities renormalised to sum 1. The most probable mode of a row
+is always kept. The planner passes its scorer's ``MODE_MIN_PROB``; the scorer
+gives every mode below it weight 0 whatever the predictor did.
 """
 
 from __future__ import annotations
@@ -56,27 +64,36 @@ class Predictor:
     area: PredictionArea | None = None
     num_modes: int = NUM_MODES
 
-    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
+    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None, *,
+                min_mode_prob: float = 0.0) -> Prediction:
         """Responses of ``targets`` (default: every non-ego agent) to each plan.
 
         ``plans`` is (K, 5, 2): rough ego waypoints at 1..5 s, relative to
-        ``scene.origin``. One batched call covers all K x N.
+        ``scene.origin``. One batched call covers all K x N. Modes less probable
+        than ``min_mode_prob`` (in [0, 1]) may be left undecoded (module docstring).
         """
         raise NotImplementedError(f"{type(self).__name__} must implement predict()")
 
-    def predict_trajectories(self, scene: Scene, trajectories: np.ndarray,
-                             targets: np.ndarray | None = None) -> Prediction:
+    def predict_trajectories(self, scene: Scene, trajectories: np.ndarray, targets: np.ndarray | None = None, *,
+                             min_mode_prob: float = 0.0) -> Prediction:
         """Responses to the dense trajectories the ego would execute (K, 25, 2), relative to ``scene.origin``.
 
         This is what the planner calls. By default the predictor sees their
         rough 1 Hz waypoints, as it was trained; a predictor that can use the
         dense trajectory (the oracle) overrides it.
         """
-        return self.predict(scene, rough_from_dense(np.asarray(trajectories, dtype=np.float64)), targets)
+        return self.predict(scene, rough_from_dense(np.asarray(trajectories, dtype=np.float64)), targets,
+                            min_mode_prob=min_mode_prob)
 
 
-def check_inputs(scene: Scene, plans: np.ndarray) -> np.ndarray:
+def check_min_mode_prob(min_mode_prob: float) -> None:
+    if not 0.0 <= min_mode_prob <= 1.0:
+        raise ValueError(f"min_mode_prob must lie in [0, 1], got {min_mode_prob}")
+
+
+def check_inputs(scene: Scene, plans: np.ndarray, min_mode_prob: float = 0.0) -> np.ndarray:
     """Validate a predictor's inputs; returns plans as a float array (K, 5, 2)."""
+    check_min_mode_prob(min_mode_prob)
     plans = np.asarray(plans, dtype=np.float64)
     if plans.ndim != 3 or plans.shape[1:] != (PLAN_WAYPOINTS, 2):
         raise ValueError(f"plans must be (K, {PLAN_WAYPOINTS}, 2), got {plans.shape}")
@@ -127,8 +144,9 @@ class ConstantVelocity(Predictor):
     num_modes = 1
     SIGMA_GROWTH = np.array([0.6, 0.25])  # m/s along x, y
 
-    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
-        plans = check_inputs(scene, plans)
+    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None, *,
+                min_mode_prob: float = 0.0) -> Prediction:
+        plans = check_inputs(scene, plans, min_mode_prob)  # one mode: nothing to leave out
         targets = default_targets(scene) if targets is None else np.asarray(targets)
         mean, sigma, rho, prob = self.forecast(scene.history[targets, -1])
         k = len(plans)

@@ -34,8 +34,10 @@ class NeuralPredictor(Predictor):
         self.conditional = net.spec.conditional
         self.area = area
 
-    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None) -> Prediction:
-        plans = check_inputs(scene, plans)
+    def predict(self, scene: Scene, plans: np.ndarray, targets: np.ndarray | None = None, *,
+                min_mode_prob: float = 0.0) -> Prediction:
+        """Modes less probable than ``min_mode_prob`` are not decoded (``citsim.predictors.base``)."""
+        plans = check_inputs(scene, plans, min_mode_prob)
         targets = default_targets(scene) if targets is None else np.asarray(targets, dtype=np.int64).reshape(-1)
         if np.any((targets < 0) | (targets >= scene.num_agents)):
             raise ValueError(f"targets {targets.tolist()} out of range for a scene of {scene.num_agents} agents")
@@ -51,6 +53,6 @@ class NeuralPredictor(Predictor):
         inp = make_input(scene.history[None], scene.history_mask[None], np.ones((1, scene.num_agents), bool),
                          np.zeros(len(targets), np.int64), targets, dense[None])
         with torch.inference_mode():
-            out = self.forward(inp)
+            out = self.forward(inp, min_mode_prob)
         return Prediction(targets, out["mean"].numpy(), out["sigma"].numpy(), out["rho"].numpy(),
                           out["mode_logp"].exp().numpy())
