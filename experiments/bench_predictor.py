@@ -1,12 +1,17 @@
 """Latency of one batched prediction: 9 candidate plans x 20 surrounding vehicles, on the CPU.
 
     .venv/bin/python experiments/bench_predictor.py [--model cit [pip ...]] [--threads 1] [--repeats 50] [--json]
-        [--eager] [--compile eager trace inductor]
+        [--eager] [--compile eager trace inductor] [--scene synthetic|highway] [--min-mode-prob 0 0.001]
 
-Builds a scene of the ego plus 20 vehicles (synthetic tracks: the
-simulator's traffic windows hold fewer vehicles), 9 rough plans (3 lanes x 3 speeds), and times
-``predictor.predict(scene, plans)`` (all K x N in one call, densification
-and conversion included). Uses the shipped weights when present, else an
+Builds a scene of the ego plus 20 vehicles, 9 rough plans (3 lanes x 3 speeds), and times
+``predictor.predict(scene, plans, min_mode_prob=p)`` (all K x N in one call, densification
+and conversion included). ``--scene synthetic`` (default): synthetic tracks on 3 lanes within
++-45 m; ``highway``: the simulated highway of ``bench_planner.py`` (20 vehicles, 4 per km and lane,
+seed 0) after 3 s, every vehicle a target (the network's area would hold 7 of them: the
+planner asks it about fewer), so that the mode probabilities, and with them the modes decoded at
+``--min-mode-prob`` > 0, are a trained network's on traffic. Several ``--min-mode-prob`` values
+(the planner passes 1e-3) are timed in one process, calls alternating between them; each reports
+the mean number of modes per row it decoded. Uses the shipped weights when present, else an
 untrained network of the same size (the cost does not depend on the
 weights); the report says which. Wall-clock median, p90 and minimum, and the
 median CPU time (less sensitive to other jobs on the machine), and the page faults per call
@@ -40,6 +45,8 @@ from citsim.models.network import ConditionalNet
 from citsim.models.specs import MODEL_SPECS
 from citsim.models.traced import TracedForward
 from citsim.predictors.base import default_targets
+from envs.episode import Episode
+from envs.scenarios import builtin
 from citsim.predictors.neural import NeuralPredictor
 from citsim.predictors.registry import PREDICTORS, WEIGHTS_DIR, load_predictor
 from citsim.training.data import sample_scene
@@ -50,6 +57,7 @@ from envs.scene import Scene
 CANDIDATES = 9
 VEHICLES = 20
 COMPILE_MODES = ("eager", "trace", "inductor")
+SCENES = ("synthetic", "highway")
 
 
 def bench_scene(seed: int = 0, vehicles: int = VEHICLES) -> Scene:
@@ -58,6 +66,14 @@ def bench_scene(seed: int = 0, vehicles: int = VEHICLES) -> Scene:
     arrays["agent_mask"][:] = True
     arrays["history_mask"][:] = True
     return sample_scene(arrays, 0)
+
+
+def highway_scene(seed: int = 0, vehicles: int = VEHICLES) -> Scene:
+    """``bench_planner``'s highway traffic of ``vehicles`` vehicles after 3 s (every one with a full history)."""
+    scenario = builtin("highway").with_overrides(vehicles_count=vehicles, vehicles_density=4.0, duration_s=1e4)
+    episode = Episode(scenario, seed)
+    episode.advance(3.0)
+    return episode.scene
 
 
 def candidate_plans(scene: Scene) -> np.ndarray:
@@ -83,25 +99,32 @@ def page_faults() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
-def time_model(model: str, overrides: dict, threads: int, repeats: int, traced: bool = True) -> dict:
+def time_model(model: str, overrides: dict, threads: int, repeats: int, traced: bool = True,
+               scene_kind: str = "synthetic", min_mode_probs: tuple[float, ...] = (0.0,)) -> list[dict]:
+    """One row per ``min_mode_probs`` value, calls alternating between the values (the first first on even
+    repeats, last first on odd ones)."""
     predictor, weights = make_predictor(model, overrides, traced)
     torch.set_num_threads(threads)  # after the predictor, which sets its own inference threads
-    scene = bench_scene()
+    scene = highway_scene() if scene_kind == "highway" else bench_scene()
     plans = candidate_plans(scene)
-    for _ in range(5):
-        predictor.predict(scene, plans)
-    times, cpu_times = [], []
-    faults = page_faults()
-    for _ in range(repeats):
-        start, cpu_start = time.perf_counter(), time.process_time()
-        pred = predictor.predict(scene, plans)
-        times.append(time.perf_counter() - start)
-        cpu_times.append(time.process_time() - cpu_start)
-    return {"model": model, "weights": weights, "overrides": overrides, "threads": threads, "traced": traced,
-            "candidates": CANDIDATES, "vehicles": len(pred.targets), "repeats": repeats,
-            "median_ms": 1000 * statistics.median(times), "p90_ms": 1000 * float(np.quantile(times, 0.9)),
-            "min_ms": 1000 * min(times), "cpu_median_ms": 1000 * statistics.median(cpu_times),
-            "page_faults_per_call": (page_faults() - faults) / repeats}
+    answers = {}
+    for p in min_mode_probs:
+        for _ in range(5):
+            answers[p] = predictor.predict(scene, plans, min_mode_prob=p)
+    times, cpu_times, faults = ({p: [] for p in min_mode_probs} for _ in range(3))
+    for i in range(repeats):
+        for p in (min_mode_probs if i % 2 == 0 else min_mode_probs[::-1]):
+            start, cpu_start, faults_start = time.perf_counter(), time.process_time(), page_faults()
+            predictor.predict(scene, plans, min_mode_prob=p)
+            times[p].append(time.perf_counter() - start)
+            cpu_times[p].append(time.process_time() - cpu_start)
+            faults[p].append(page_faults() - faults_start)
+    return [{"model": model, "weights": weights, "overrides": overrides, "threads": threads, "traced": traced,
+             "scene": scene_kind, "min_mode_prob": p, "candidates": CANDIDATES, "vehicles": len(answers[p].targets),
+             "mean_kept_modes": float((answers[p].mode_prob > 0).sum(-1).mean()), "repeats": repeats,
+             "median_ms": 1000 * statistics.median(times[p]), "p90_ms": 1000 * float(np.quantile(times[p], 0.9)),
+             "min_ms": 1000 * min(times[p]), "cpu_median_ms": 1000 * statistics.median(cpu_times[p]),
+             "page_faults_per_call": float(np.mean(faults[p]))} for p in min_mode_probs]
 
 
 def network_input(plans: int = CANDIDATES, vehicles: int = VEHICLES) -> ModelInput:
@@ -169,11 +192,16 @@ def main() -> int:
     parser.add_argument("--compile", nargs="+", default=[], choices=COMPILE_MODES, metavar="MODE",
                         help=f"compare the network's forward run these ways with eager ({', '.join(COMPILE_MODES)})")
     parser.add_argument("--eager", action="store_true", help="time the predictor with its network run eagerly")
+    parser.add_argument("--scene", default="synthetic", choices=SCENES, help="the benchmark's scene (default: synthetic)")
+    parser.add_argument("--min-mode-prob", type=float, nargs="+", default=[0.0], metavar="P",
+                        help="the predictor's min_mode_prob, several timed alternately (default: 0, every mode)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
     machine = {"before": reference()}
-    results = [time_model(model, overrides, args.threads, args.repeats, not args.eager) for model in args.model]
+    results = [row for model in args.model for row in time_model(model, overrides, args.threads, args.repeats,
+                                                                   not args.eager, args.scene,
+                                                                   tuple(args.min_mode_prob))]
     compiled = [compare_modes(model, overrides, [m for m in args.compile if m != "eager"], args.threads,
                               args.repeats) for model in args.model if args.compile]
     machine["after"] = reference()
@@ -183,7 +211,8 @@ def main() -> int:
     print(f"machine reference (before, after): {machine['before']}, {machine['after']}")
     for r in results:
         print(f"{r['model']} {overrides or ''} ({r['weights']} weights, {'traced' if r['traced'] else 'eager'}, "
-              f"{args.threads} thread(s)): {CANDIDATES} plans x "
+              f"{args.threads} thread(s), {r['scene']} scene, min_mode_prob {r['min_mode_prob']:g}: "
+              f"{r['mean_kept_modes']:.2f} modes a row): {CANDIDATES} plans x "
               f"{r['vehicles']} vehicles, median {r['median_ms']:.1f} ms, p90 {r['p90_ms']:.1f} ms, "
               f"min {r['min_ms']:.1f} ms, CPU median {r['cpu_median_ms']:.1f} ms over {args.repeats} calls, "
               f"{r['page_faults_per_call']:.0f} page faults a call")

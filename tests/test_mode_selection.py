@@ -78,6 +78,10 @@ def test_zero_decodes_every_mode_and_the_predictor_passes_the_threshold_on():
     assert np.all(every.mode_prob > 0)
     only_best = predictor.predict(scene, plans, min_mode_prob=1.0)  # nothing reaches 1: each row's best alone
     assert np.all((only_best.mode_prob > 0).sum(-1) == 1) and np.allclose(only_best.mode_prob.max(-1), 1)
+    one = predictor.predict(scene, plans[:1], np.array([1]), min_mode_prob=1.0)  # one pair: five empty parts
+    best = every.mode_prob[0, 0].argmax()
+    np.testing.assert_allclose(one.mean[0, 0], np.broadcast_to(every.mean[0, 0, best], one.mean[0, 0].shape),
+                               **TOL)
     for bad in (-0.1, 1.5):
         with pytest.raises(ValueError, match="min_mode_prob"):
             predictor.predict(scene, plans, min_mode_prob=bad)

@@ -30,7 +30,8 @@ stay in the cache (5-10 % less time for the LSTM than all rows at once); a
 marginal model's T rows run at once (six times the operations cost more there).
 
 With ``min_mode_prob`` > 0 only the (row, mode) pairs whose probability reaches it (and every row's most
-probable mode) run the LSTM, gathered into one batch; a left-out mode gets log-probability -inf and its
+probable mode) run the LSTM, gathered into one batch that runs in six parts (each at most B rows, as the
+modes apart; in one part the pairs of 9 x 20 rows ran the steps' products 40 % slower); a left-out mode gets log-probability -inf and its
 row's most probable mode's mean, sigma and rho, and the kept modes' log-probabilities are renormalised
 (``citsim.predictors.base``). The kept pairs' outputs are the full decoder's (to float rounding: the batch
 differs). 0 (the default, and training's) runs every mode as before.
@@ -117,20 +118,30 @@ class ManeuverDecoder(nn.Module):
         def gate_major(x: torch.Tensor) -> torch.Tensor:  # (N, 4H) stored i, f, g, o -> (4, N, H) i, f, o, 2 g
             return x.view(x.shape[0], 4, -1).transpose(0, 1)[self.step_order] * self.step_scale
 
-        gates = gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))  # (4, B, H)
-        code_gates = gate_major(F.linear(self.codes, self.gates_code.weight))  # (4, 6, H)
         w_hidden = gate_major(self.gates_hidden)  # (4, H, H)
         if min_mode_prob > 0:
             best = mode_logp.argmax(1)
             kept = (mode_logp.exp() >= min_mode_prob) | F.one_hot(best, NUM_MODES).bool()  # (B, 6)
             row, mode = torch.nonzero(kept, as_tuple=True)  # the kept pairs, row-major
-            o = self._run_lstm(gates[:, row] + code_gates[:, mode], w_hidden)  # (steps, pairs, ...)
-            pairs = self._gaussian(o, position[row], velocity[row])  # (5, pairs, 25)
+
+            def step_rows(w: torch.Tensor) -> torch.Tensor:  # (4H, ...) stored i, f, g, o -> rows i, f, o, 2 g
+                return (w.view(4, self.hidden, -1)[self.step_order] * self.step_scale).view(w.shape)
+
+            # each pair's input gates, rows gathered (whole rows: a gather across the gate-major layout's rows
+            # cost 3x), then gate-major in six parts
+            row_gates = F.linear(z, step_rows(self.gates_in.weight), step_rows(self.gates_in.bias))  # (B, 4H)
+            code_gates = F.linear(self.codes, step_rows(self.gates_code.weight))  # (6, 4H)
+            pair_gates = row_gates.index_select(0, row) + code_gates.index_select(0, mode)  # (pairs, 4H)
+            o = torch.cat([self._run_lstm(part.view(-1, 4, self.hidden).transpose(0, 1).contiguous(), w_hidden)
+                           for part in pair_gates.tensor_split(NUM_MODES)], 1)
+            pairs = self._gaussian(o, position.index_select(0, row), velocity.index_select(0, row))  # (5, pairs, 25)
             pair_of = torch.cumsum(kept.flatten(), 0).view(b, NUM_MODES) - 1  # each kept (row, mode)'s pair
             source = torch.where(kept, pair_of, pair_of.gather(1, best[:, None]))  # a left-out one: its row's best
-            params = pairs[:, source]  # (5, B, 6, 25)
+            params = pairs.index_select(1, source.flatten()).view(GAUSS_PARAMS, b, NUM_MODES, FUTURE_FRAMES)
             mode_logp = torch.log_softmax(mode_logp.masked_fill(~kept, float("-inf")), -1)
         else:
+            gates = gate_major(F.linear(z, self.gates_in.weight, self.gates_in.bias))  # (4, B, H)
+            code_gates = gate_major(F.linear(self.codes, self.gates_code.weight))  # (4, 6, H)
             if self.modes_apart:  # (steps, B x 6, frames_per_step * 5)
                 o = torch.stack([self._run_lstm(gates + code_gates[:, m, None], w_hidden)
                                  for m in range(NUM_MODES)], 2).flatten(1, 2)
