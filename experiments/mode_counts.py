@@ -1,11 +1,13 @@
-"""Would decoding only the modes the scorer keeps pay? The decoder's share of the forward, and m in closed loop.
+"""What decoding fewer modes can save: the decoder's share of the forward, and the modes kept in closed loop.
 
     .venv/bin/python experiments/mode_counts.py [--model cit] [--scenarios merge_interactive lane_drop ...]
         [--seeds 6] [--repeats 40] [--json]
 
 The scorer (``planners.scoring.top_modes``) keeps per candidate x vehicle the m most probable modes, m
-(``kept_modes``) the most modes any row holds with p >= MODE_MIN_PROB rounded up to MODE_BUCKETS; the network
-decodes all 6 for every row. Two measurements bound what decoding only the kept ones could save:
+(``kept_modes``) the most modes any row holds with p >= MODE_MIN_PROB rounded up to MODE_BUCKETS. The planner
+asks for ``min_mode_prob = MODE_MIN_PROB``, so the networks decode per row only the modes that reach it (the
+per-row counts below; before that they decoded all 6, and top-m decoding would have saved what m / 6 says).
+Two measurements bound what decoding fewer modes saves:
 
 1. share: CPU median ms (one thread, calls alternating) and FLOPs (torch's FlopCounterMode, which counts
    matrix products only) of the eager forward and of its decoder alone, 9 plans x 20 vehicles on
