@@ -192,7 +192,8 @@ def main() -> int:
     parser.add_argument("--compile", nargs="+", default=[], choices=COMPILE_MODES, metavar="MODE",
                         help=f"compare the network's forward run these ways with eager ({', '.join(COMPILE_MODES)})")
     parser.add_argument("--eager", action="store_true", help="time the predictor with its network run eagerly")
-    parser.add_argument("--scene", default="synthetic", choices=SCENES, help="the benchmark's scene (default: synthetic)")
+    parser.add_argument("--scene", default="synthetic", choices=SCENES,
+                        help="the benchmark's scene (default: synthetic)")
     parser.add_argument("--min-mode-prob", type=float, nargs="+", default=[0.0], metavar="P",
                         help="the predictor's min_mode_prob, several timed alternately (default: 0, every mode)")
     parser.add_argument("--json", action="store_true")

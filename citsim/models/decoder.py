@@ -31,9 +31,9 @@ marginal model's T rows run at once (six times the operations cost more there).
 
 With ``min_mode_prob`` > 0 only the (row, mode) pairs whose probability reaches it (and every row's most
 probable mode) run the LSTM, gathered into one batch that runs in six parts (each at most B rows, as the
-modes apart; in one part the pairs of 9 x 20 rows ran the steps' products 40 % slower); a left-out mode gets log-probability -inf and its
-row's most probable mode's mean, sigma and rho, and the kept modes' log-probabilities are renormalised
-(``citsim.predictors.base``). The kept pairs' outputs are the full decoder's (to float rounding: the batch
+modes apart; in one part the pairs of 9 x 20 rows ran the steps' products 40 % slower); a left-out mode
+gets log-probability -inf and its row's most probable mode's mean, sigma and rho, and the kept modes'
+log-probabilities are renormalised (``citsim.predictors.base``). The kept pairs' outputs are the full decoder's (to float rounding: the batch
 differs). 0 (the default, and training's) runs every mode as before.
 """
 
