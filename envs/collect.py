@@ -24,7 +24,7 @@ from envs.ego import EGO_ID, TrackingEgo
 from envs.area import DEFAULT_LATERAL_M, PredictionArea
 from envs.episode import Episode
 from envs.labels import LOOKBACK_S, check_rule, maneuver_labels
-from envs.plan import PLAN_TIMES, Plan
+from envs.plan import PLAN_TIMES, ROUGH_FRAME_INDEX, Plan
 from envs.scenarios import Scenario
 from envs.scene import FRAME_HZ, FUTURE_FRAMES, HISTORY_FRAMES, Scene
 from envs.world import OBSTACLE_ID, World
@@ -101,11 +101,14 @@ def _tracks(frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]], ids: np.nda
 
 
 def build_sample(scene: Scene, past, future, config: CollectConfig, seed: int, frame: int, branch: int,
-                 group: int, crashed_ids: set[int], crashed: bool) -> dict[str, np.ndarray]:
+                 group: int, crash_frames: dict[int, int], crashed: bool,
+                 ego_plan: np.ndarray) -> dict[str, np.ndarray]:
     """One sample from a Scene, the frames up to it (``past``) and the 25 after it (``future``).
 
-    ``crashed_ids``: the vehicles that crashed by the end of the future; ``crashed``: whether anyone
-    crashed within it.
+    ``crash_frames``: the first crash frame of each vehicle that crashed by the end of the future;
+    ``crashed``: whether anyone crashed within it; ``ego_plan`` (5, 2): world waypoints of the plan the
+    ego tracked over this future (a factual sample's: its true future at 1 Hz). A crashed vehicle's
+    maneuver labels read its frames before the crash only.
     """
     a = config.max_agents
     n = min(scene.num_agents, a)
@@ -114,7 +117,11 @@ def build_sample(scene: Scene, past, future, config: CollectConfig, seed: int, f
     t_now = len(past) - 1
     states, lanes, valid = _tracks(frames, ids)
     speed = np.hypot(states[..., 2], states[..., 3])
-    lateral, longitudinal = maneuver_labels(lanes, states[..., 1], speed, valid, t_now, FRAME_HZ, config.labels)
+    crash_at = np.array([crash_frames.get(int(i), np.iinfo(np.int64).max) for i in ids], np.int64)
+    column_frame = frame - t_now + np.arange(len(frames))
+    before_crash = valid & (column_frame[None] < crash_at[:, None])
+    lateral, longitudinal = maneuver_labels(lanes, states[..., 1], speed, before_crash, t_now, FRAME_HZ,
+                                            config.labels)
 
     fut = np.zeros((a, FUTURE_FRAMES, 2), np.float32)
     fut_mask = np.zeros((a, FUTURE_FRAMES), bool)
@@ -155,7 +162,9 @@ def build_sample(scene: Scene, past, future, config: CollectConfig, seed: int, f
         "branch": np.int16(branch),
         "group": np.int64(group),
         "branch_crashed": np.bool_(crashed),
-        "crashed": pad(np.isin(ids, list(crashed_ids))),
+        "crashed": pad(crash_at <= frame + FUTURE_FRAMES),
+        "clean_future": pad(np.clip(crash_at - frame - 1, 0, FUTURE_FRAMES).astype(np.int8)),
+        "ego_plan": (np.asarray(ego_plan, np.float64) - scene.origin).astype(np.float32),
     }
 
 
@@ -180,13 +189,17 @@ def _roll_branch(world: World, plan: Plan) -> list:
     return frames
 
 
-def _crashes(world: World, now: int) -> tuple[set[int], bool]:
-    """For a sample at frame ``now``: the vehicles of ``world`` that crashed by the end of its future
-    (obstacles are not vehicles), and whether anyone crashed within that future."""
+def _crashes(world: World, now: int) -> tuple[dict[int, int], bool]:
+    """For a sample at frame ``now``: the first crash frame of each vehicle of ``world`` that crashed by
+    the end of its future (obstacles are not vehicles), and whether anyone crashed within that future."""
     end = now + FUTURE_FRAMES
-    frames = [round(c.time_s * FRAME_HZ) for c in world.collisions]
-    ids = {i for c, f in zip(world.collisions, frames) if f <= end for i in c.ids if i != OBSTACLE_ID}
-    return ids, any(now < f <= end for f in frames)
+    first: dict[int, int] = {}
+    for c in world.collisions:
+        f = round(c.time_s * FRAME_HZ)
+        for i in c.ids:
+            if f <= end and i != OBSTACLE_ID:
+                first[i] = min(first.get(i, f), f)
+    return first, any(now < round(c.time_s * FRAME_HZ) <= end for c in world.collisions)
 
 
 def collect_episode(scenario: Scenario, seed: int, config: CollectConfig,
@@ -224,9 +237,15 @@ def collect_episode(scenario: Scenario, seed: int, config: CollectConfig,
     samples = []
     last = len(frames) - 1
     for t in range(HISTORY_FRAMES - 1, last - FUTURE_FRAMES + 1, config.stride):
-        samples.append(build_sample(scenes[t], _label_past(frames, t), frames[t + 1:t + 1 + FUTURE_FRAMES], config,
-                                    seed, t, -1, _group(seed, t), *_crashes(world, t)))
+        future = frames[t + 1:t + 1 + FUTURE_FRAMES]
+        samples.append(build_sample(scenes[t], _label_past(frames, t), future, config, seed, t, -1, _group(seed, t),
+                                    *_crashes(world, t), _ego_waypoints(future)))
     return samples + branch_samples, spreads, crashed_branches
+
+
+def _ego_waypoints(future: list) -> np.ndarray:
+    """World xy (5, 2) of the ego at the plan's 1 Hz waypoint frames of recorded ``future`` frames."""
+    return np.array([f[1][np.flatnonzero(f[0] == EGO_ID)[0], :2] for f in (future[i] for i in ROUGH_FRAME_INDEX)])
 
 
 def _label_past(frames: list, t: int) -> list:
@@ -259,10 +278,10 @@ def _branches(world: World, frames, scene: Scene, config: CollectConfig, seed: i
     for m, plan in enumerate(_branch_plans(world, config, rng, candidates)):
         branch = world.clone()
         future = _roll_branch(branch, plan)
-        crashed_ids, crashed = _crashes(branch, world.frame)
+        crash_frames, crashed = _crashes(branch, world.frame)
         crashed_count += crashed
         sample = build_sample(scene, _label_past(frames, world.frame), future, config, seed, world.frame, m,
-                              _group(seed, world.frame), crashed_ids, crashed)
+                              _group(seed, world.frame), crash_frames, crashed, plan.waypoints)
         samples.append(sample)
         if not crashed:
             finals.append(np.where(sample["is_target"][:, None], sample["future"][:, -1], np.nan))

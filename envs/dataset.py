@@ -36,12 +36,13 @@ from typing import Iterator
 import numpy as np
 
 from envs import fileio
+from envs.plan import ROUGH_FRAME_INDEX
 from envs.scene import FUTURE_FRAMES, HISTORY_FRAMES, STATE_FIELDS
 
 MAGIC = b"CITSIMDS"
 END_MAGIC = b"CITSIMEND"
-FORMAT_VERSION = 3  # 3: per-vehicle "crashed"; 2: a footer checksum, the metric area, "cue" labels (envs.labels)
-READABLE_VERSIONS = (1, 2, 3)  # 1: no footer checksum, lane-numbered area, CS-LSTM labels
+FORMAT_VERSION = 4  # 4: "clean_future", "ego_plan"; 3: per-vehicle "crashed"; 2: a footer checksum, the metric area,
+READABLE_VERSIONS = (1, 2, 3, 4)  # "cue" labels (envs.labels); 1: no footer checksum, lane-numbered area, CS-LSTM labels
 HEX64 = re.compile(r"[0-9a-f]{64}")
 DEFAULT_MAX_AGENTS = 32
 DEFAULT_CHUNK_SAMPLES = 512
@@ -86,6 +87,8 @@ def sample_fields(max_agents: int = DEFAULT_MAX_AGENTS) -> dict[str, Field]:
         "group": Field("int64", ()),  # samples sharing one history share a group id
         "branch_crashed": Field("bool", ()),  # someone crashed within this sample's future
         "crashed": Field("bool", (a,)),  # this vehicle crashed by the end of this sample's future
+        "clean_future": Field("int8", (a,)),  # future frames before its first crash (f if none; 0: crashed already)
+        "ego_plan": Field("float32", (len(ROUGH_FRAME_INDEX), 2)),  # the 1 Hz plan the ego tracked, rel. to origin
     }
 
 
@@ -303,7 +306,8 @@ def check_sample_schema(reader: DatasetReader) -> int:
     agents = reader.fields.get("agent_id", Field("int64", (0,))).shape[:1] or (0,)
     if reader.version < FORMAT_VERSION and "agent_id" in reader.fields:
         raise DatasetError(f"{reader.path}: prediction samples of format version {reader.version}, which has no "
-                           f"per-vehicle crash flags; this citsim needs version {FORMAT_VERSION}: re-collect it")
+                           f"per-vehicle crash frames and the ego's plan; this citsim needs version {FORMAT_VERSION}: "
+                           "re-collect it")
     expected = sample_fields(agents[0])
     missing = [n for n in expected if n not in reader.fields]
     extra = [n for n in reader.fields if n not in expected]

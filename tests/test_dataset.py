@@ -129,7 +129,7 @@ def test_version_1_files_are_still_read(tmp_path):
     np.testing.assert_array_equal(DatasetReader(path).read_all()["id"], batch(10)["id"])
     raw[8:12] = struct.pack("<I", 7)
     path.write_bytes(bytes(raw))
-    with pytest.raises(DatasetError, match="format version 7; this citsim reads versions 1, 2, 3"):
+    with pytest.raises(DatasetError, match="format version 7; this citsim reads versions 1, 2, 3, 4"):
         DatasetReader(path)
 
 
@@ -156,7 +156,7 @@ def with_field(name, dtype=None, shape=None):
 @pytest.mark.parametrize("fields, message", [
     ({k: v for k, v in sample_fields(8).items() if k != "future_mask"}, r"fields missing \['future_mask'\]"),
     ({k: v for k, v in sample_fields(8).items() if k != "lateral_maneuver"}, r"missing \['lateral_maneuver'\]"),
-    (with_field("history", shape=(8, 10, 5)), r"field 'history' is float32 \(8, 10, 5\) per sample, format version 3 "
+    (with_field("history", shape=(8, 10, 5)), r"field 'history' is float32 \(8, 10, 5\) per sample, format version 4 "
                                               r"has float32 \(8, 16, 5\)"),
     (with_field("history_mask", dtype="int8"), "field 'history_mask' is int8"),
     (with_field("history", dtype="int32"), "field 'history' is int32"),
@@ -202,14 +202,14 @@ def test_a_killed_writers_temporary_file_is_removed_by_the_next(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [".b.citsim.999999.tmp", "a.citsim"]
 
 
-def test_sample_files_older_than_the_crash_flags_are_refused_with_advice(tmp_path):
+def test_sample_files_older_than_the_crash_frames_are_refused_with_advice(tmp_path):
     import struct
 
     from envs.dataset import read_samples
 
     path = samples_file(tmp_path / "s.citsim")
     raw = bytearray(path.read_bytes())
-    raw[8:12] = struct.pack("<I", 2)
+    raw[8:12] = struct.pack("<I", 3)
     path.write_bytes(bytes(raw))
-    with pytest.raises(DatasetError, match="format version 2, which has no per-vehicle crash flags.*re-collect"):
+    with pytest.raises(DatasetError, match="format version 3, which has no per-vehicle crash frames.*re-collect"):
         read_samples(path)

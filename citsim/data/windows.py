@@ -20,6 +20,7 @@ import numpy as np
 from citsim.data.tracks import Tracks
 from envs.area import PredictionArea
 from envs.labels import KEEP, LOOKBACK_S, NORMAL, maneuver_labels
+from envs.plan import rough_from_dense
 from envs.scene import FRAME_HZ, FUTURE_FRAMES, HISTORY_FRAMES, NO_LANE
 
 AREA = PredictionArea()  # the same area as the simulated samples (envs.collect.CollectConfig)
@@ -146,6 +147,8 @@ def _samples_at(b: _Block, t: int, max_agents: int, recording: int, rule: str) -
         "group": np.full(n, -1, np.int64),
         "branch_crashed": np.zeros(n, bool),
         "crashed": np.zeros(mask.shape, bool),
+        "clean_future": np.full(mask.shape, FUTURE_FRAMES, np.int8),
+        "ego_plan": rough_from_dense(future[:, 0]),
     }
 
 

@@ -39,6 +39,7 @@ class TrainSettings:
     max_minutes: float = 15.0  # stop after the epoch that passes this
     branches: bool = True  # train on counterfactual branch samples too (False: factual only)
     crashed: bool = False  # train on the vehicles that crash too (highway-env's crashed vehicles are erratic)
+    cut_at_crash: bool = False  # train on them up to their crash instead (data.cut_at_crashes)
     lateral_balance: float = 0.0  # lateral cross-entropy class weights: frequency ** -this (0: none, 1: balanced)
     counterfactual_weight: float = 0.0  # weight of the branch-difference loss (losses.counterfactual_loss; 0: off)
 
@@ -76,6 +77,9 @@ def _settings(path: Path, table: dict) -> TrainSettings:
         raise ConfigError(f"{path}: [train] lateral_balance must be in [0, 1], got {settings.lateral_balance}")
     if not 0.0 < settings.lr_decay <= 1.0:
         raise ConfigError(f"{path}: [train] lr_decay must be in (0, 1], got {settings.lr_decay}")
+    if settings.crashed and settings.cut_at_crash:
+        raise ConfigError(f"{path}: [train] crashed and cut_at_crash exclude each other: crashed vehicles are "
+                          "trained on whole or up to their crash")
     return settings
 
 

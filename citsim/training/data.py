@@ -14,6 +14,9 @@ from envs.plan import PLAN_TIMES
 from envs.scene import FRAME_DT, Scene
 
 
+MIN_CUT_FUTURE_FRAMES = 5  # a target whose future is cut at a crash keeps at least 1 s of it
+
+
 @dataclass(frozen=True)
 class Truth:
     future: torch.Tensor  # (T, 25, 2)
@@ -22,15 +25,19 @@ class Truth:
     longitudinal: torch.Tensor  # (T,) long
 
 
-def load_samples(paths, branches: bool = True, crashed: bool = False) -> dict[str, np.ndarray]:
+def load_samples(paths, branches: bool = True, crashed: bool = False,
+                 cut_at_crash: bool = False) -> dict[str, np.ndarray]:
     """Samples of one or more ``.citsim`` files whose ego future is complete and that have a target.
 
     ``branches=False`` keeps the factual samples only (``branch == -1``). Targets that crash by the
-    end of the future (``crashed``: highway-env's crashed vehicles steer and brake erratically) are
-    no targets unless ``crashed``; the others of that sample stay, as their response to what
-    happened is real. An extra field ``source`` (index of the file) tells samples of different
-    files apart: group ids are unique within a file only.
+    end of the future (highway-env's crashed vehicles steer and brake erratically) are no targets
+    unless ``crashed``; the others of that sample stay, as their response to what happened is real.
+    ``cut_at_crash`` keeps them instead, with futures that end at the crash (``cut_at_crashes``).
+    An extra field ``source`` (index of the file) tells samples of different files apart: group ids
+    are unique within a file only.
     """
+    if crashed and cut_at_crash:
+        raise ValueError("crashed targets are either kept whole (crashed) or cut at their crash (cut_at_crash)")
     paths = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
     parts = [read_samples(p) for p in paths]
     agents = parts[0]["agent_id"].shape[1]
@@ -39,7 +46,9 @@ def load_samples(paths, branches: bool = True, crashed: bool = False) -> dict[st
             raise ValueError(f"{p}: {part['agent_id'].shape[1]} agent slots per sample, {paths[0]} has {agents}")
     arrays = {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
     arrays["source"] = np.concatenate([np.full(len(part["origin"]), i, np.int64) for i, part in enumerate(parts)])
-    if not crashed:
+    if cut_at_crash:
+        arrays = cut_at_crashes(arrays)
+    elif not crashed:
         arrays["is_target"] = arrays["is_target"] & ~arrays["crashed"]
     usable = arrays["future_mask"][:, 0].all(1) & (arrays["is_target"] & arrays["agent_mask"]).any(1)
     if not branches:
@@ -47,6 +56,30 @@ def load_samples(paths, branches: bool = True, crashed: bool = False) -> dict[st
     if not usable.any():
         raise ValueError(f"{', '.join(map(str, paths))}: no usable sample (complete ego future and a target)")
     return subset(arrays, usable)
+
+
+def cut_at_crashes(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The samples with every future ending where its truth stops answering the ego's plan.
+
+    A crashed vehicle's future ends at its own first crash. In a branch whose ego crashed, everyone's
+    ends at the ego's crash, and the ego's future becomes the plan it was tracking (densified), so that
+    the plan a target is asked about is the one it answered, not the wreck's path. A factual sample
+    whose ego crashed has no such plan and no targets. Targets left with less than
+    ``MIN_CUT_FUTURE_FRAMES`` stop being targets.
+    """
+    frames = arrays["future_mask"].shape[-1]
+    crashed = arrays["crashed"]
+    clean = np.where(crashed, arrays["clean_future"], frames).astype(np.int64)
+    ego_crashed = crashed[:, 0]
+    clean = np.minimum(clean, clean[:, :1])
+    future_mask = arrays["future_mask"] & (np.arange(frames) < clean[..., None])
+    future_mask[:, 0] = arrays["future_mask"][:, 0]
+    future = arrays["future"].copy()
+    start_velocity = arrays["history"][ego_crashed, 0, -1, 2:4].astype(np.float64)
+    future[ego_crashed, 0] = densify_plans(arrays["ego_plan"][ego_crashed].astype(np.float64), start_velocity)
+    is_target = arrays["is_target"] & (clean >= MIN_CUT_FUTURE_FRAMES)
+    is_target[ego_crashed & (arrays["branch"] < 0)] = False
+    return dict(arrays, future=future, future_mask=future_mask, is_target=is_target)
 
 
 def subset(arrays: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, np.ndarray]:
@@ -68,8 +101,10 @@ def lateral_prior(arrays: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def target_mask(arrays: dict[str, np.ndarray], idx: np.ndarray) -> np.ndarray:
-    """Targets with a complete future (the only ones a loss or metric can use)."""
-    return arrays["is_target"][idx] & arrays["agent_mask"][idx] & arrays["future_mask"][idx].all(-1)
+    """Targets with a complete future, or at least ``MIN_CUT_FUTURE_FRAMES`` of one cut at a crash
+    (``cut_at_crashes``; losses weigh frames by ``future_mask``, metrics never see such samples)."""
+    prefix = arrays["future_mask"][idx][..., :MIN_CUT_FUTURE_FRAMES].all(-1)
+    return arrays["is_target"][idx] & arrays["agent_mask"][idx] & prefix
 
 
 def coarse_plan(future: np.ndarray, start_velocity: np.ndarray) -> np.ndarray:

@@ -174,7 +174,8 @@ def train(cfg: TrainConfig, data, val, out: str | os.PathLike,
     s = cfg.train
     out = Path(out)
     torch.set_num_threads(s.threads)
-    train_arrays, val_arrays = load_samples(data, branches=s.branches, crashed=s.crashed), load_samples(val)
+    train_arrays = load_samples(data, branches=s.branches, crashed=s.crashed, cut_at_crash=s.cut_at_crash)
+    val_arrays = load_samples(val)
     torch.manual_seed(s.seed)
     net = ConditionalNet(cfg.spec)
     opt = torch.optim.Adam(net.parameters(), lr=s.learning_rate)

@@ -45,7 +45,7 @@ def counterfactual_loss(out: dict[str, torch.Tensor], truth: Truth, state_key: t
     branching state against its true change: every consecutive pair of rows with one ``state_key`` (T,)
     (``data.state_keys``: one vehicle in one state). The history is the same in both, so whatever the
     prediction gets wrong from the history alone cancels, and what is left is the response to the ego's
-    plan. 0 without such pairs.
+    plan. Frames count where both futures are known (``truth.future_mask``). 0 without such pairs.
     """
     order = torch.argsort(state_key, stable=True)
     key = state_key[order]
@@ -55,7 +55,7 @@ def counterfactual_loss(out: dict[str, torch.Tensor], truth: Truth, state_key: t
     first, second = order[pair], order[pair + 1]
     mean = true_mode(out, truth)["mean"]
     error = (mean[first] - mean[second]) - (truth.future[first] - truth.future[second])
-    return (error ** 2).sum(-1).mean()
+    return _masked_mean((error ** 2).sum(-1), truth.future_mask[first] & truth.future_mask[second])
 
 
 def nll_loss(out: dict[str, torch.Tensor], truth: Truth, lateral_weight: torch.Tensor | None = None) -> torch.Tensor:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from envs.dataset import sample_fields
+from envs.plan import rough_from_dense
 from envs.scene import FRAME_DT, FUTURE_FRAMES, HISTORY_FRAMES
 
 
@@ -59,4 +60,6 @@ def synthetic_samples(n: int, seed: int = 0, max_agents: int = 8) -> dict[str, n
     out["frame"][:] = np.arange(n)
     out["branch"][:] = -1
     out["group"][:] = np.arange(n)
+    out["clean_future"][:] = fut.shape[2]
+    out["ego_plan"][:] = rough_from_dense(fut[:, 0])
     return out
