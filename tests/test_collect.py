@@ -5,6 +5,7 @@ from citsim.app.cli import main as citsim
 from envs.collect import CollectConfig, collect_episode, stack_samples
 from envs.dataset import DatasetReader
 from envs.episode import Episode
+from envs.plan import ROUGH_FRAME_INDEX
 from envs.scenarios import builtin
 
 SHORT_MERGE = builtin("merge").with_overrides(duration_s=9.0)
@@ -93,6 +94,41 @@ def test_crashed_vehicles_are_flagged_and_only_they_stop_being_targets(tmp_path)
     assert survivors.any()  # a crash does not throw away the other targets' responses
     everything = load_samples(path, crashed=True)
     assert (everything["is_target"] & everything["crashed"]).any()
+
+    clean = data["clean_future"][data["agent_mask"]]
+    assert (clean[crashed[data["agent_mask"]]] < 25).all() and (clean[~crashed[data["agent_mask"]]] == 25).all()
+    factual = data["branch"] < 0
+    np.testing.assert_array_equal(data["ego_plan"][factual], data["future"][factual][:, 0, ROUGH_FRAME_INDEX])
+    tracked = ~data["branch_crashed"] & ~factual  # the tracker follows its plan where nothing went wrong
+    assert np.abs(data["ego_plan"][tracked] - data["future"][tracked][:, 0, ROUGH_FRAME_INDEX]).max() < 1.5
+
+
+def test_cutting_at_crashes_keeps_crashed_targets_up_to_their_crash_and_a_crashed_egos_plan(tmp_path):
+    from citsim.training.data import MIN_CUT_FUTURE_FRAMES, cut_at_crashes, load_samples
+    from envs.dataset import DatasetWriter, read_samples, sample_fields
+
+    config = CollectConfig(counterfactual=3, branch_every=20)
+    samples, _, _ = collect_episode(builtin("merge_interactive").with_overrides(duration_s=12.0), 0, config)
+    path = tmp_path / "crash.citsim"
+    with DatasetWriter(path, sample_fields(config.max_agents)) as writer:
+        writer.append(stack_samples(samples, config.max_agents))
+    cut = load_samples(path, cut_at_crash=True)
+    targets = cut["is_target"] & cut["agent_mask"]
+    assert (targets & cut["crashed"]).any()  # crashed vehicles are targets again, up to their crash
+    known = cut["future_mask"].sum(-1)
+    ego_clean = np.where(cut["crashed"][:, :1], cut["clean_future"][:, :1], 25)
+    own_clean = np.where(cut["crashed"], cut["clean_future"], 25)
+    np.testing.assert_array_equal(known[targets], np.minimum(own_clean, ego_clean)[targets])
+    assert (known[targets] >= MIN_CUT_FUTURE_FRAMES).all()
+    ego_crashed = cut["crashed"][:, 0]
+    assert ego_crashed.any() and (cut["branch"][ego_crashed] >= 0).all()
+    np.testing.assert_allclose(cut["future"][ego_crashed][:, 0, ROUGH_FRAME_INDEX], cut["ego_plan"][ego_crashed],
+                               atol=1e-4)  # the crashed ego is asked about the plan it tracked, not its wreck
+    raw = read_samples(path)
+    untouched = ~(raw["crashed"] & raw["agent_mask"]).any(1)  # samples where nobody crashed stay as they are
+    assert untouched.any()
+    for name, values in cut_at_crashes(raw).items():
+        np.testing.assert_array_equal(values[untouched], raw[name][untouched])
 
 
 def _nearest_candidate(ego_future: np.ndarray, plans) -> tuple[int, float]:

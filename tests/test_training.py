@@ -101,6 +101,12 @@ def test_learning_rate_holds_through_mse_then_decays_per_nll_epoch(tmp_path):
         load_config(write_config(tmp_path / "c.toml", "cit", lr_decay=1.5))
 
 
+def test_crashed_vehicles_are_trained_on_whole_or_cut_at_their_crash_not_both(tmp_path):
+    assert load_config(write_config(tmp_path / "a.toml", "cit", cut_at_crash=True)).train.cut_at_crash
+    with pytest.raises(ConfigError, match="crashed and cut_at_crash exclude each other"):
+        load_config(write_config(tmp_path / "b.toml", "cit", crashed=True, cut_at_crash=True))
+
+
 def test_config_errors_name_the_key(tmp_path):
     bad = write_config(tmp_path / "c.toml", "cit", epochs=3)
     with pytest.raises(ConfigError, match=r"unknown \[train\] key\(s\) \['epochs'\]"):
@@ -230,6 +236,7 @@ def _truth(future, lateral):
 
 
 def test_counterfactual_loss_scores_the_change_between_branches_not_the_shared_error():
+    from citsim.training.data import Truth
     from citsim.training.losses import counterfactual_loss, mse_loss
 
     gen = torch.Generator().manual_seed(0)
@@ -248,6 +255,11 @@ def test_counterfactual_loss_scores_the_change_between_branches_not_the_shared_e
     expected = (2 * 2.0) / 3  # 3 pairs (0, 2), (2, 5), (1, 4); squared error 2 m^2 per frame in two of them
     assert counterfactual_loss(out, truth, keys).item() == pytest.approx(expected, rel=1e-6)
     assert counterfactual_loss(out, truth, torch.arange(6)).item() == 0.0  # no pair, no loss
+    cut = Truth(truth.future, truth.future_mask.clone(), truth.lateral, truth.longitudinal)
+    cut.future_mask[2, 10:] = False  # row 2's truth ends at a crash after 2 s
+    mean[0, 2, lateral[2] * 2, 10:] += 50.0  # what it predicts beyond the crash is not scored
+    known = 2 * 2.0 * 10 + 0.0  # the pairs with row 2 count its first 10 frames only
+    assert counterfactual_loss(out, cut, keys).item() == pytest.approx(known / (10 + 10 + 25), rel=1e-6)
 
 
 def test_grouped_order_keeps_each_branching_state_together():
