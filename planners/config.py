@@ -87,8 +87,8 @@ class PlannerConfig:
     refine: RefineConfig = field(default_factory=RefineConfig)
     cost: CostConfig = field(default_factory=CostConfig)
     replan_period_s: float = 0.6  # receding horizon, for every planner (sweep: docs/planner.md)
-    risk_bound: float = 0.5  # every candidate above this collision probability -> fallback
-    change_risk_bound: float = 0.5  # a lane-change candidate (starting, continuing or aborting one) must stay within this
+    risk_bound: float = 0.7  # every candidate above this collision probability -> fallback (calibrated: docs/planner.md)
+    change_risk_bound: float = 0.7  # a lane-change candidate (starting, continuing or aborting one) must stay within this
     commit_offset_m: float = 0.5  # a lane change has begun once the ego is this far towards the target lane
 
 
