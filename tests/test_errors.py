@@ -295,4 +295,5 @@ def test_help_of_the_tool_and_of_every_command_prints(capsys):
         with pytest.raises(SystemExit) as stop:
             main(argv)
         assert stop.value.code == 0, argv
-        assert "usage: citsim" in capsys.readouterr().out
+        out = capsys.readouterr().out
+        assert "usage: citsim" in out and "%%" not in out, argv  # a "%" in a docstring prints as itself

@@ -45,8 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(module_name)
-        text = module.__doc__.replace("%", "%%")  # argparse formats help texts with %
-        sub_parser = sub.add_parser(name, help=text.splitlines()[0], description=text)
+        summary = module.__doc__.splitlines()[0].replace("%", "%%")  # argparse %-formats help, not descriptions
+        sub_parser = sub.add_parser(name, help=summary, description=module.__doc__)
         module.register(sub_parser)
         sub_parser.set_defaults(handler=module.main)
     return parser
