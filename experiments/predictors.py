@@ -278,28 +278,35 @@ def main() -> int:
         return 0
     models = ["cv", *(SHIPPED if args.shipped else args.models)]
     modes = {"both": (False, True), "rough": (True,), "full": (False,)}[args.plans]
-    results = []
+    results, order = [], list(models)
     if args.add:  # keep the other models' rows of the split's results; these models' rows are replaced
         if not (RESULTS / f"{stem}.json").is_file():
             sys.exit(f"eval --add: {RESULTS / stem}.json does not exist yet; run the eval without --add first")
         models = models[1:]
-        results = [r for r in json.loads((RESULTS / f"{stem}.json").read_text()) if r["model"] not in models]
+        previous = json.loads((RESULTS / f"{stem}.json").read_text())
+        order = [*dict.fromkeys(r["model"] for r in previous), *models]  # a re-read model keeps its place
+        results = [r for r in previous if r["model"] not in models]
     for scenario in scenarios(args.split):
         for model in models:
             for rough in modes:
                 r = evaluate(model, checkpoint(model, args.shipped), [str(data_file(args.split, scenario))], rough)
                 results.append({**r, "scenario": scenario, "held_out": scenario in HELD_OUT})
                 print(f"{args.split} {scenario} {model} {r['plan']}: RMSE 5 s {r['rmse_m'][-1]:.2f}", file=sys.stderr)
-    model_order = {m: i for i, m in enumerate(dict.fromkeys(r["model"] for r in results))}
+    model_order = {m: i for i, m in enumerate(dict.fromkeys(order))}
     results.sort(key=lambda r: (scenarios(args.split).index(r["scenario"]), model_order[r["model"]], r["plan"]))
+    write_results(args.split, stem, results)
+    return 0
+
+
+def write_results(split: str, stem: str, results: list[dict]) -> None:
+    """experiments/results/STEM.json (the rows) and STEM.md (per-scenario tables and CiT's differences)."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{stem}.json").write_text(json.dumps(results, indent=2) + "\n")
     tables = [f"## {s}{' (held out of training)' if s in HELD_OUT else ''}\n\n"
-              + markdown_table([r for r in results if r["scenario"] == s]) for s in scenarios(args.split)]
+              + markdown_table([r for r in results if r["scenario"] == s]) for s in scenarios(split)]
     tables.append("## Differences (rough plans), paired bootstrap 95 % intervals over episodes\n\n"
                   + difference_tables(results))
-    (RESULTS / f"{stem}.md").write_text(f"{args.split} split, one file per scenario\n\n" + "\n\n".join(tables) + "\n")
-    return 0
+    (RESULTS / f"{stem}.md").write_text(f"{split} split, one file per scenario\n\n" + "\n\n".join(tables) + "\n")
 
 
 if __name__ == "__main__":
