@@ -155,15 +155,22 @@ def lean_offset(layout: RoadLayout, ego: EgoState, xs: np.ndarray, goal_lanes: n
     return float(side * lean_m)
 
 
-def lane_change_allowed(layout: RoadLayout, from_lane: int, to_lane: int, xs: np.ndarray, change_s: float) -> bool:
-    """``to_lane`` exists at every waypoint and lies next to ``from_lane`` while the change lasts."""
+def lane_change_allowed(layout: RoadLayout, from_lane: int, to_lane: int, xs: np.ndarray, alongside_s: float) -> bool:
+    """``to_lane`` exists at every waypoint and lies next to ``from_lane`` for the first ``alongside_s``."""
     if to_lane < 0 or to_lane > layout.main_lanes:
         return False
     if not all(layout.lane_exists(to_lane, float(x)) for x in xs[ROUGH_FRAME_INDEX]):
         return False
-    during = xs[FRAME_TIMES <= change_s + 1e-9]
+    during = xs[FRAME_TIMES <= alongside_s + 1e-9]
     gap = np.abs(layout.lane_centre_y(to_lane, during) - layout.lane_centre_y(from_lane, during))
     return bool(np.all(np.abs(gap - layout.lane_width) <= ADJACENT_TOLERANCE_M))
+
+
+def crossing_s(layout: RoadLayout, from_lane: int, to_lane: int, xs: np.ndarray, ys: np.ndarray) -> float:
+    """When a path (F,) first lies nearer ``to_lane``'s centre than ``from_lane``'s: it has crossed into
+    ``to_lane`` (an exit lane that ends after that is reached); the last frame's time if never."""
+    nearer = np.abs(ys - layout.lane_centre_y(to_lane, xs)) < np.abs(ys - layout.lane_centre_y(from_lane, xs))
+    return float(FRAME_TIMES[np.argmax(nearer)] if nearer.any() else FRAME_TIMES[-1])
 
 
 def change_duration(layout: RoadLayout, ego: EgoState, lane: int, config: ProposalConfig) -> float:
@@ -204,14 +211,15 @@ def propose(scene: Scene, layout: RoadLayout, desired_speed: float, config: Prop
     for i, key in enumerate(keys):
         lateral = LATERAL[CATALOGUE[key][0]]
         duration = change_duration(layout, ego, int(lanes[i]), config) if lateral else config.recentre_s
-        if lateral and not lane_change_allowed(layout, ego.lane, int(lanes[i]), xs[i], duration):
-            continue
         offset = 0.0
         if CATALOGUE[key][0] == "lean":
             offset, duration = lean_offset(layout, ego, xs[i], goal_lanes, config.lean_m), config.lean_s
             if not offset:
                 continue
         ys = lateral_path(layout, ego, int(lanes[i]), xs[i], duration, offset)
+        if lateral and not lane_change_allowed(layout, ego.lane, int(lanes[i]), xs[i],
+                                               crossing_s(layout, ego.lane, int(lanes[i]), xs[i], ys)):
+            continue
         rough.append(np.stack([xs[i], ys], axis=1)[ROUGH_FRAME_INDEX])
         kept.append(i)
     kept = np.array(kept, dtype=np.int64)

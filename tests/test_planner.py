@@ -133,6 +133,22 @@ def test_no_lane_change_off_the_merge_ramp_before_it_meets_the_main_road():
     assert any(label.startswith("left/") for label in labels) and not any(label.startswith("right/") for label in labels)
 
 
+def test_a_change_into_the_exit_lane_is_offered_while_it_can_still_cross_into_it():
+    exit_road = build_road(builtin("exit_interactive"), np.random.RandomState(0))
+    exit_lane = exit_road.main_lanes
+    config, goals = PlannerConfig().proposal, goal_lanes(exit_road)
+
+    def offered(x: float) -> bool:
+        ego = scene(ego_lane=exit_lane - 1, ego_speed=18.0, ego_x=x,
+                    ego_y=float(exit_road.lane_centre_y(exit_lane - 1, x)))
+        return any(label.startswith("right/") for label in propose(ego, exit_road, 25.0, config, goals).labels)
+
+    # a 3.5 s change at 18 m/s crosses the line after about 1.75 s (32 m): still beside the exit lane,
+    # which ends at 500 m, from 460 m, although the whole change (63 m) is not
+    assert offered(420.0) and offered(460.0)
+    assert not offered(480.0)
+
+
 def test_a_lean_drifts_towards_the_goal_lane_inside_its_own_lane_and_counts_as_route_progress():
     merge = build_road(builtin("merge"), np.random.RandomState(0))
     ramp = merge.main_lanes
