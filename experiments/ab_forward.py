@@ -6,7 +6,8 @@ Loads ``citsim/models`` as it is at ``--base`` (a git revision) beside this tree
 the same weights (the shipped ones, else torch's initialisation with seed 0), traces each
 (``citsim.models.traced``) and times them on ``bench_predictor``'s 9 plans x 20 vehicles on one thread,
 alternating which goes first: CPU median ms of each, the median of the paired ratios (this tree / base)
-and the largest difference of their outputs. Both run under the same load, so the ratio holds on a
+and the largest difference of their outputs, absolute and relative (to the value's magnitude where that
+exceeds 1: positions reach 150 m, where float32's spacing is 1.5e-5). Both run under the same load, so the ratio holds on a
 busy machine where single timings do not. The machine reference is measured before and after.
 """
 
@@ -88,7 +89,10 @@ def compare(model: str, base_net: type, base_traced: type, repeats: int) -> dict
             "this_cpu_median_ms": 1000 * statistics.median(cpu["this"]),
             "paired_ratio_median": statistics.median(b / a for a, b in zip(cpu["base"], cpu["this"])),
             "max_difference": max(float((outputs["base"][name] - outputs["this"][name]).abs().max())
-                                  for name in outputs["base"])}
+                                  for name in outputs["base"]),
+            "max_relative_difference": max(float(((outputs["base"][name] - outputs["this"][name]).abs()
+                                                  / outputs["base"][name].abs().clamp(min=1)).max())
+                                           for name in outputs["base"])}
 
 
 def main() -> int:
@@ -111,7 +115,7 @@ def main() -> int:
     for r in results:
         print(f"{r['model']} ({r['weights']} weights): CPU median {r['base_cpu_median_ms']:.1f} ms at {args.base}, "
               f"{r['this_cpu_median_ms']:.1f} ms here, paired ratio {r['paired_ratio_median']:.3f}, largest "
-              f"difference {r['max_difference']:.2g}")
+              f"difference {r['max_difference']:.2g} (relative {r['max_relative_difference']:.2g})")
     return 0
 
 

@@ -181,11 +181,13 @@ def test_the_benchmark_compares_a_traced_forward_with_eager(monkeypatch):
 
 
 def test_the_forward_comparison_loads_another_revisions_models_beside_these(monkeypatch, tmp_path):
-    """``ab_forward.py --base HEAD``: the committed models, imported apart from this tree's, compute its outputs."""
+    """``ab_forward.py --base HEAD``: the committed models, imported apart from this tree's, compute its outputs
+    (to 1e-5 of each value's magnitude: a change of the order of float operations moves 100 m positions by an
+    ulp, 7.6e-6)."""
     monkeypatch.syspath_prepend(str(ROOT / "experiments"))
     from ab_forward import base_models, compare
 
     base_net, base_traced = base_models("HEAD", tmp_path)
     assert base_net is not ConditionalNet and base_net.__module__ == ConditionalNet.__module__
     row = compare("cit_v1", base_net, base_traced, repeats=2)
-    assert row["weights"] == "untrained" and row["max_difference"] <= 1e-5 and row["this_cpu_median_ms"] > 0
+    assert row["weights"] == "untrained" and row["max_relative_difference"] <= 1e-5 and row["this_cpu_median_ms"] > 0
