@@ -91,17 +91,17 @@ class SocialPooling(nn.Module):
         local = first[:, None] * rows_per + torch.arange(groups * rows_per)  # (T, G * rows) grid rows
         band = far.index_select(1, local.clamp(max=GRID_ROWS - 1).flatten()).view(-1, t, *local.shape[1:], GRID_COLS)
         band = band.transpose(0, 1).masked_fill((local >= GRID_ROWS)[:, None, :, None], -torch.inf)  # past the end
-        band = F.pad(band, (reach, reach, reach, reach))  # (T, D, G rows + 2 reach, C + 2 reach)
-        width = band.shape[-1]
-        around = torch.arange(2 * reach, -1, -1)  # the window's cells in reverse, as ``added`` holds them
-        at_rows = (row - first * rows_per)[:, None] + around  # the window's rows in ``band`` (margin included)
-        at = (at_rows[:, :, None] * width + (col[:, None] + around)[:, None, :]).flatten(1)  # (T, window cells)
-        past = (row[:, None] - reach + around >= GRID_ROWS)[:, :, None].expand(-1, -1, around.shape[0]).flatten(1)
-        at = at.masked_fill(past, 0)  # window cells past the last row go to the margin, which is cut off
-        maps = band.flatten(2).expand(k, -1, -1, -1).clone()
+        cells = local.shape[1] * GRID_COLS
+        band = F.pad(band.flatten(2), (0, 1))  # (T, D, G rows C + 1): the last cell takes the window's cells off it
+        around = torch.arange(reach, -reach - 1, -1)  # the window's offsets in reverse, as ``added`` holds them
+        at_rows = (row - first * rows_per)[:, None] + around  # (T, window rows) the window's rows in ``band``
+        at_cols = col[:, None] + around
+        on_band = (((at_rows >= 0) & (at_rows < local.shape[1]) & (row[:, None] + around < GRID_ROWS))
+                   [:, :, None] & ((at_cols >= 0) & (at_cols < GRID_COLS))[:, None, :])
+        at = torch.where(on_band, at_rows[:, :, None] * GRID_COLS + at_cols[:, None, :], cells).flatten(1)
+        maps = band.expand(k, -1, -1, -1).clone()
         maps.scatter_add_(3, at[None, :, None].expand(k, -1, maps.shape[2], -1), added)
-        maps = maps.view(k, *band.shape)[..., reach:-reach, reach:-reach]
-        changed = leaky(maps.reshape(k, t, -1, groups, rows_per, GRID_COLS).amax(4).flatten(3))  # (K, T, D, G C)
+        changed = leaky(maps[..., :cells].view(k, t, -1, groups, rows_per, GRID_COLS).amax(4).flatten(3))  # K T D GC
         at_groups = first[:, None] * GRID_COLS + torch.arange(groups * GRID_COLS)
         return self._pool(leaky(far)[None])[0].flatten(1), changed, at_groups
 
