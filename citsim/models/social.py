@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+from functools import reduce
+
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from citsim.models.encoders import leaky
 from citsim.models.grid import CELL_M, GRID_COLS, GRID_ROWS, cell_index, conv_placed
+
+
+def _max_over(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """``x.amax(dim)`` for a short ``dim`` (the rows pooled), as the elementwise maximum of its slices: amax
+    reduces a middle dimension of a few cells (the pooled rows, 5 columns inside) at a third of the speed."""
+    return reduce(torch.maximum, x.unbind(dim))
 
 
 class SocialPooling(nn.Module):
@@ -51,10 +59,10 @@ class SocialPooling(nn.Module):
 
     def _pool(self, maps: torch.Tensor) -> torch.Tensor:
         """Max over each ``pool_rows`` longitudinal cells, the last group possibly shorter (max pooling with
-        ceil mode; as a reduction over a view, several times faster on the CPU)."""
+        ceil mode; as maxima of views, several times faster on the CPU)."""
         short = self.out_rows * self.pool_rows - GRID_ROWS
         maps = F.pad(maps, (0, 0, 0, short), value=-torch.inf) if short else maps
-        return maps.view(*maps.shape[:2], self.out_rows, self.pool_rows, GRID_COLS).amax(3)
+        return _max_over(maps.view(*maps.shape[:2], self.out_rows, self.pool_rows, GRID_COLS), 3)
 
     def forward_single(self, features: torch.Tensor, rel_xy: torch.Tensor) \
             -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -101,7 +109,7 @@ class SocialPooling(nn.Module):
         at = torch.where(on_band, at_rows[:, :, None] * GRID_COLS + at_cols[:, None, :], cells).flatten(1)
         maps = band.expand(k, -1, -1, -1).clone()
         maps.scatter_add_(3, at[None, :, None].expand(k, -1, maps.shape[2], -1), added)
-        changed = leaky(maps[..., :cells].view(k, t, -1, groups, rows_per, GRID_COLS).amax(4).flatten(3))  # K T D GC
+        changed = leaky(_max_over(maps[..., :cells].view(k, t, -1, groups, rows_per, GRID_COLS), 4).flatten(3))
         at_groups = first[:, None] * GRID_COLS + torch.arange(groups * GRID_COLS)
         return self._pool(leaky(far)[None])[0].flatten(1), changed, at_groups
 
