@@ -181,15 +181,16 @@ class ConditionalNet(nn.Module):
             changed = torch.cat([changed, plane.gather(1, at)[None, :, None].expand(k, -1, -1, -1)], 2)
         return shared, changed, at
 
-    def _intention(self, parts: list[tuple[torch.Tensor, torch.Tensor | None]]) -> torch.Tensor:
-        """The intention layer on the concatenated parts, as a sum of its column blocks times each part: a part
-        every plan shares is multiplied once, not once per plan, and nothing is concatenated."""
-        blocks = torch.split(self.intention.weight, [part.shape[-1] for part, _ in parts], dim=1)
-        z = self.intention.bias
+    @staticmethod
+    def _on_parts(layer: nn.Linear, parts: list[tuple[torch.Tensor, torch.Tensor | None]]) -> torch.Tensor:
+        """``layer`` on the concatenated parts, as a sum of its column blocks times each part (times its factor,
+        if any): a part every plan shares is multiplied once, not once per plan, and nothing is concatenated."""
+        blocks = torch.split(layer.weight, [part.shape[-1] for part, _ in parts], dim=1)
+        out = layer.bias
         for (part, factor), block in zip(parts, blocks):
             term = part @ block.T
-            z = z + (term if factor is None else factor * term)
-        return z
+            out = out + (term if factor is None else factor * term)
+        return out
 
     def forward(self, inp: ModelInput, min_mode_prob: float = 0.0) -> dict[str, torch.Tensor]:
         """Outputs shaped (K, T, ...): mean (K, T, 6, 25, 2), sigma, rho (K, T, 6, 25), mode_logp (K, T, 6);
@@ -221,10 +222,10 @@ class ConditionalNet(nn.Module):
             joint = torch.cat([mc.expand_as(mf), mf], 2)
             parts += [(self.to_current(mc, joint).flatten(2), None), (self.to_future(mf, joint).flatten(2), None)]
         if s.use_iie:
-            sc, sf = (torch.cat([g.flatten(2), xi.expand(g.shape[0], -1, -1)], 2) for g in graphs)
-            beta = torch.softmax(self.influence(torch.cat([sc.expand(k, -1, -1), sf], 2)), -1)
-            parts += [(sc, beta[..., :1]), (sf, beta[..., 1:])]
-        z = leaky(self._intention(parts)).expand(k, n_targets, -1).reshape(k * n_targets, -1)
+            sc, sf = ([g.flatten(2), xi] for g in graphs)  # s_c and s_f as the parts they concatenate
+            beta = torch.softmax(self._on_parts(self.influence, [(part, None) for part in sc + sf]), -1)
+            parts += [(part, beta[..., :1]) for part in sc] + [(part, beta[..., 1:]) for part in sf]
+        z = leaky(self._on_parts(self.intention, parts)).expand(k, n_targets, -1).reshape(k * n_targets, -1)
         tar_pos = now[ts, ta].repeat(k, 1)
         if self.fusion is not None:
             grid_id = (torch.arange(k)[:, None] * inp.agent_mask.shape[0] + ts[None]).reshape(-1)
