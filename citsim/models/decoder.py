@@ -30,8 +30,9 @@ stay in the cache (5-10 % less time for the LSTM than all rows at once); a
 marginal model's T rows run at once (six times the operations cost more there).
 
 With ``min_mode_prob`` > 0 only the (row, mode) pairs whose probability reaches it (and every row's most
-probable mode) run the LSTM, gathered into one batch that runs in six parts (each at most B rows, as the
-modes apart; in one part the pairs of 9 x 20 rows ran the steps' products 40 % slower); a left-out mode
+probable mode) run the LSTM, gathered into one batch that runs in ``PAIR_PARTS`` parts (each at most 2 B rows;
+the highway scene's 9 x 20 rows keep 947 pairs, which in one part ran 9 % slower than in six, in three 1-2 %
+faster; the synthetic scene's 319 ran 2-4 % faster in three parts than in six: a step's fixed costs); a left-out mode
 gets log-probability -inf and its row's most probable mode's mean, sigma and rho, and the kept modes'
 log-probabilities are renormalised (``citsim.predictors.base``). The kept pairs' outputs are the full decoder's (to float rounding: the batch
 differs). 0 (the default, and training's) runs every mode as before.
@@ -47,6 +48,7 @@ from citsim.predictors.base import MIN_SIGMA, NUM_MODES
 from envs.dataset import LATERAL_MANEUVERS, LONGITUDINAL_MANEUVERS
 from envs.scene import FRAME_DT, FUTURE_FRAMES
 
+PAIR_PARTS = 3  # the kept (row, mode) pairs run the LSTM in this many parts (module docstring)
 RHO_MAX = 0.99  # keeps 1 - rho^2 away from zero
 N_LAT, N_LON = len(LATERAL_MANEUVERS), len(LONGITUDINAL_MANEUVERS)
 GAUSS_PARAMS = 5  # dx, dy, log sigma x, log sigma y, atanh-ish rho
@@ -128,12 +130,12 @@ class ManeuverDecoder(nn.Module):
                 return (w.view(4, self.hidden, -1)[self.step_order] * self.step_scale).view(w.shape)
 
             # each pair's input gates, rows gathered (whole rows: a gather across the gate-major layout's rows
-            # cost 3x), then gate-major in six parts
+            # cost 3x), then gate-major in parts
             row_gates = F.linear(z, step_rows(self.gates_in.weight), step_rows(self.gates_in.bias))  # (B, 4H)
             code_gates = F.linear(self.codes, step_rows(self.gates_code.weight))  # (6, 4H)
             pair_gates = row_gates.index_select(0, row) + code_gates.index_select(0, mode)  # (pairs, 4H)
             o = torch.cat([self._run_lstm(part.view(-1, 4, self.hidden).transpose(0, 1).contiguous(), w_hidden)
-                           for part in pair_gates.tensor_split(NUM_MODES)], 1)
+                           for part in pair_gates.tensor_split(PAIR_PARTS)], 1)
             pairs = self._gaussian(o, position.index_select(0, row), velocity.index_select(0, row))  # (5, pairs, 25)
             pair_of = torch.cumsum(kept.flatten(), 0).view(b, NUM_MODES) - 1  # each kept (row, mode)'s pair
             source = torch.where(kept, pair_of, pair_of.gather(1, best[:, None]))  # a left-out one: its row's best
