@@ -127,9 +127,9 @@ def time_model(model: str, overrides: dict, threads: int, repeats: int, traced: 
              "page_faults_per_call": float(np.mean(faults[p]))} for p in min_mode_probs]
 
 
-def network_input(plans: int = CANDIDATES, vehicles: int = VEHICLES) -> ModelInput:
+def network_input(plans: int = CANDIDATES, vehicles: int = VEHICLES, scene_kind: str = "synthetic") -> ModelInput:
     """The network's input for the benchmark scene (or a smaller one), as ``NeuralPredictor.predict`` builds it."""
-    scene = bench_scene(vehicles=vehicles)
+    scene = highway_scene(vehicles=vehicles) if scene_kind == "highway" else bench_scene(vehicles=vehicles)
     targets = default_targets(scene)
     dense = densify_plans(candidate_plans(scene)[:plans], scene.history[0, -1, 2:4])
     return make_input(scene.history[None], scene.history_mask[None], np.ones((1, scene.num_agents), bool),

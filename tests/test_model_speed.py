@@ -71,6 +71,22 @@ def test_other_widths_and_grid_pooling_match_the_reference(changes):
     assert_same(randomised(lambda: ConditionalNet(spec), 1), scene_input(plans=4, vehicles=7, seed=1))
 
 
+def test_targets_whose_grids_miss_the_ego_match_the_reference():
+    """Their plans are not encoded (pooling places no vector off the grid); the outputs are the reference's."""
+    inp = scene_input()
+    moved = torch.zeros_like(inp.history)
+    moved[0, 1:7, :, 0], moved[0, 7, :, 1] = 120.0, 25.0  # six 120 m ahead, one 25 m to the side
+    inp = dataclasses.replace(inp, history=inp.history + moved)
+    now = inp.history[0, :, -1]
+    assert (~cell_index(now[0] - now[inp.target_agent])[1]).sum() >= 7
+    net = randomised(lambda: ConditionalNet(MODEL_SPECS["cit"]), 0)
+    assert_same(net, inp)
+    with torch.inference_mode():  # a trace made where every grid reaches the ego
+        traced, eager = TracedForward(net)(inp), net(inp)
+    for name in OUTPUTS:
+        torch.testing.assert_close(traced[name], eager[name], **TOL, msg=name)
+
+
 @pytest.mark.parametrize("name", ["cit", "cit_v5", "pip", "cslstm"])
 def test_shipped_weights_match_the_reference(name):
     if not (WEIGHTS_DIR / name).is_dir():

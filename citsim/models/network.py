@@ -42,7 +42,7 @@ from citsim.models.batch import FUTURE_TIMES, ModelInput
 from citsim.models.decoder import ManeuverDecoder
 from citsim.models.encoders import TrackEncoder, leaky
 from citsim.models.fusion import FusionFCN
-from citsim.models.grid import place
+from citsim.models.grid import cell_index, place
 from citsim.models.social import SocialPooling
 
 INTERACTIONS = ("none", "self", "cross")
@@ -166,14 +166,18 @@ class ConditionalNet(nn.Module):
     def _future_graph(self, inp: ModelInput, now: torch.Tensor, k: int, xi_tar: torch.Tensor):
         """V^f (K, T, C, H' W'): each plan, relative to the target's constant-velocity path, at the ego's cell,
         as the maps every plan shares (T, C, H' W'), each plan's own cells near the ego's (K, T, C, n) and
-        where those are (T, n) (``place`` puts them together)."""
+        where those are (T, n) (``place`` puts them together). The plans of a target whose grid does not reach
+        the ego are not encoded: pooling places no vector off the grid."""
         ts, ta = inp.target_scene, inp.target_agent
         tar_pos, tar_vel = now[ts, ta], inp.velocity[ts, ta]
         times = torch.as_tensor(FUTURE_TIMES, dtype=tar_pos.dtype)
         cv_path = tar_pos[:, None] + tar_vel[:, None] * times[:, None]  # (T, 25, 2)
-        rel_plan = inp.plans[ts, :k].transpose(0, 1) - cv_path[None]  # (K, T, 25, 2)
-        xi_ego = self.plan_encoder(rel_plan.flatten(0, 1)).view(k, ts.shape[0], -1)
-        empty, changed, at = self.future_pool.forward_single(xi_ego, now[ts, 0] - tar_pos)
+        ego_rel = now[ts, 0] - tar_pos
+        reached = cell_index(ego_rel, self.spec.cell_m)[1]  # (T,)
+        rel_plan = inp.plans[ts[reached], :k].transpose(0, 1) - cv_path[reached][None]  # (K, T reached, 25, 2)
+        xi_ego = tar_pos.new_zeros(k, ts.shape[0], self.spec.enc_dim)
+        xi_ego[:, reached] = self.plan_encoder(rel_plan.flatten(0, 1)).view(k, rel_plan.shape[1], -1)
+        empty, changed, at = self.future_pool.forward_single(xi_ego, ego_rel)
         shared = empty.expand(ts.shape[0], -1, -1)
         if self.future_channel is not None:
             plane = self.future_channel(xi_tar)  # (T, H' W')
