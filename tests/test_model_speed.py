@@ -71,11 +71,13 @@ def test_other_widths_and_grid_pooling_match_the_reference(changes):
     assert_same(randomised(lambda: ConditionalNet(spec), 1), scene_input(plans=4, vehicles=7, seed=1))
 
 
-def test_targets_whose_grids_miss_the_ego_match_the_reference():
-    """Their plans are not encoded (pooling places no vector off the grid); the outputs are the reference's."""
+@pytest.mark.parametrize("far", [slice(1, 7), slice(1, None)])
+def test_targets_whose_grids_miss_the_ego_match_the_reference(far):
+    """Their plans are not encoded (pooling places no vector off the grid); the outputs are the reference's, with
+    some such targets and with only such."""
     inp = scene_input()
     moved = torch.zeros_like(inp.history)
-    moved[0, 1:7, :, 0], moved[0, 7, :, 1] = 120.0, 25.0  # six 120 m ahead, one 25 m to the side
+    moved[0, far, :, 0], moved[0, 7, :, 1] = 120.0, 25.0  # 120 m ahead, and one 25 m to the side
     inp = dataclasses.replace(inp, history=inp.history + moved)
     now = inp.history[0, :, -1]
     assert (~cell_index(now[0] - now[inp.target_agent])[1]).sum() >= 7

@@ -176,7 +176,7 @@ class ConditionalNet(nn.Module):
         reached = cell_index(ego_rel, self.spec.cell_m)[1]  # (T,)
         rel_plan = inp.plans[ts[reached], :k].transpose(0, 1) - cv_path[reached][None]  # (K, T reached, 25, 2)
         xi_ego = tar_pos.new_zeros(k, ts.shape[0], self.spec.enc_dim)
-        xi_ego[:, reached] = self.plan_encoder(rel_plan.flatten(0, 1)).view(k, rel_plan.shape[1], -1)
+        xi_ego[:, reached] = self.plan_encoder(rel_plan.flatten(0, 1)).view(k, rel_plan.shape[1], self.spec.enc_dim)
         empty, changed, at = self.future_pool.forward_single(xi_ego, ego_rel)
         shared = empty.expand(ts.shape[0], -1, -1)
         if self.future_channel is not None:
