@@ -71,6 +71,24 @@ def test_other_widths_and_grid_pooling_match_the_reference(changes):
     assert_same(randomised(lambda: ConditionalNet(spec), 1), scene_input(plans=4, vehicles=7, seed=1))
 
 
+@pytest.mark.parametrize("far", [slice(1, 7), slice(1, None)])
+def test_targets_whose_grids_miss_the_ego_match_the_reference(far):
+    """Their plans are not encoded (pooling places no vector off the grid); the outputs are the reference's, with
+    some such targets and with only such."""
+    inp = scene_input()
+    moved = torch.zeros_like(inp.history)
+    moved[0, far, :, 0], moved[0, 7, :, 1] = 120.0, 25.0  # 120 m ahead, and one 25 m to the side
+    inp = dataclasses.replace(inp, history=inp.history + moved)
+    now = inp.history[0, :, -1]
+    assert (~cell_index(now[0] - now[inp.target_agent])[1]).sum() >= 7
+    net = randomised(lambda: ConditionalNet(MODEL_SPECS["cit"]), 0)
+    assert_same(net, inp)
+    with torch.inference_mode():  # a trace made where every grid reaches the ego
+        traced, eager = TracedForward(net)(inp), net(inp)
+    for name in OUTPUTS:
+        torch.testing.assert_close(traced[name], eager[name], **TOL, msg=name)
+
+
 @pytest.mark.parametrize("name", ["cit", "cit_v5", "pip", "cslstm"])
 def test_shipped_weights_match_the_reference(name):
     if not (WEIGHTS_DIR / name).is_dir():
@@ -181,11 +199,13 @@ def test_the_benchmark_compares_a_traced_forward_with_eager(monkeypatch):
 
 
 def test_the_forward_comparison_loads_another_revisions_models_beside_these(monkeypatch, tmp_path):
-    """``ab_forward.py --base HEAD``: the committed models, imported apart from this tree's, compute its outputs."""
+    """``ab_forward.py --base HEAD``: the committed models, imported apart from this tree's, compute its outputs
+    (to 1e-5 of each value's magnitude: a change of the order of float operations moves 100 m positions by an
+    ulp, 7.6e-6)."""
     monkeypatch.syspath_prepend(str(ROOT / "experiments"))
     from ab_forward import base_models, compare
 
     base_net, base_traced = base_models("HEAD", tmp_path)
     assert base_net is not ConditionalNet and base_net.__module__ == ConditionalNet.__module__
     row = compare("cit_v1", base_net, base_traced, repeats=2)
-    assert row["weights"] == "untrained" and row["max_difference"] <= 1e-5 and row["this_cpu_median_ms"] > 0
+    assert row["weights"] == "untrained" and row["max_relative_difference"] <= 1e-5 and row["this_cpu_median_ms"] > 0

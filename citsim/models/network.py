@@ -42,7 +42,7 @@ from citsim.models.batch import FUTURE_TIMES, ModelInput
 from citsim.models.decoder import ManeuverDecoder
 from citsim.models.encoders import TrackEncoder, leaky
 from citsim.models.fusion import FusionFCN
-from citsim.models.grid import place
+from citsim.models.grid import cell_index, place
 from citsim.models.social import SocialPooling
 
 INTERACTIONS = ("none", "self", "cross")
@@ -166,14 +166,18 @@ class ConditionalNet(nn.Module):
     def _future_graph(self, inp: ModelInput, now: torch.Tensor, k: int, xi_tar: torch.Tensor):
         """V^f (K, T, C, H' W'): each plan, relative to the target's constant-velocity path, at the ego's cell,
         as the maps every plan shares (T, C, H' W'), each plan's own cells near the ego's (K, T, C, n) and
-        where those are (T, n) (``place`` puts them together)."""
+        where those are (T, n) (``place`` puts them together). The plans of a target whose grid does not reach
+        the ego are not encoded: pooling places no vector off the grid."""
         ts, ta = inp.target_scene, inp.target_agent
         tar_pos, tar_vel = now[ts, ta], inp.velocity[ts, ta]
         times = torch.as_tensor(FUTURE_TIMES, dtype=tar_pos.dtype)
         cv_path = tar_pos[:, None] + tar_vel[:, None] * times[:, None]  # (T, 25, 2)
-        rel_plan = inp.plans[ts, :k].transpose(0, 1) - cv_path[None]  # (K, T, 25, 2)
-        xi_ego = self.plan_encoder(rel_plan.flatten(0, 1)).view(k, ts.shape[0], -1)
-        empty, changed, at = self.future_pool.forward_single(xi_ego, now[ts, 0] - tar_pos)
+        ego_rel = now[ts, 0] - tar_pos
+        reached = cell_index(ego_rel, self.spec.cell_m)[1]  # (T,)
+        rel_plan = inp.plans[ts[reached], :k].transpose(0, 1) - cv_path[reached][None]  # (K, T reached, 25, 2)
+        xi_ego = tar_pos.new_zeros(k, ts.shape[0], self.spec.enc_dim)
+        xi_ego[:, reached] = self.plan_encoder(rel_plan.flatten(0, 1)).view(k, rel_plan.shape[1], self.spec.enc_dim)
+        empty, changed, at = self.future_pool.forward_single(xi_ego, ego_rel)
         shared = empty.expand(ts.shape[0], -1, -1)
         if self.future_channel is not None:
             plane = self.future_channel(xi_tar)  # (T, H' W')
@@ -181,15 +185,16 @@ class ConditionalNet(nn.Module):
             changed = torch.cat([changed, plane.gather(1, at)[None, :, None].expand(k, -1, -1, -1)], 2)
         return shared, changed, at
 
-    def _intention(self, parts: list[tuple[torch.Tensor, torch.Tensor | None]]) -> torch.Tensor:
-        """The intention layer on the concatenated parts, as a sum of its column blocks times each part: a part
-        every plan shares is multiplied once, not once per plan, and nothing is concatenated."""
-        blocks = torch.split(self.intention.weight, [part.shape[-1] for part, _ in parts], dim=1)
-        z = self.intention.bias
+    @staticmethod
+    def _on_parts(layer: nn.Linear, parts: list[tuple[torch.Tensor, torch.Tensor | None]]) -> torch.Tensor:
+        """``layer`` on the concatenated parts, as a sum of its column blocks times each part (times its factor,
+        if any): a part every plan shares is multiplied once, not once per plan, and nothing is concatenated."""
+        blocks = torch.split(layer.weight, [part.shape[-1] for part, _ in parts], dim=1)
+        out = layer.bias
         for (part, factor), block in zip(parts, blocks):
             term = part @ block.T
-            z = z + (term if factor is None else factor * term)
-        return z
+            out = out + (term if factor is None else factor * term)
+        return out
 
     def forward(self, inp: ModelInput, min_mode_prob: float = 0.0) -> dict[str, torch.Tensor]:
         """Outputs shaped (K, T, ...): mean (K, T, 6, 25, 2), sigma, rho (K, T, 6, 25), mode_logp (K, T, 6);
@@ -221,10 +226,10 @@ class ConditionalNet(nn.Module):
             joint = torch.cat([mc.expand_as(mf), mf], 2)
             parts += [(self.to_current(mc, joint).flatten(2), None), (self.to_future(mf, joint).flatten(2), None)]
         if s.use_iie:
-            sc, sf = (torch.cat([g.flatten(2), xi.expand(g.shape[0], -1, -1)], 2) for g in graphs)
-            beta = torch.softmax(self.influence(torch.cat([sc.expand(k, -1, -1), sf], 2)), -1)
-            parts += [(sc, beta[..., :1]), (sf, beta[..., 1:])]
-        z = leaky(self._intention(parts)).expand(k, n_targets, -1).reshape(k * n_targets, -1)
+            sc, sf = ([g.flatten(2), xi] for g in graphs)  # s_c and s_f as the parts they concatenate
+            beta = torch.softmax(self._on_parts(self.influence, [(part, None) for part in sc + sf]), -1)
+            parts += [(part, beta[..., :1]) for part in sc] + [(part, beta[..., 1:]) for part in sf]
+        z = leaky(self._on_parts(self.intention, parts)).expand(k, n_targets, -1).reshape(k * n_targets, -1)
         tar_pos = now[ts, ta].repeat(k, 1)
         if self.fusion is not None:
             grid_id = (torch.arange(k)[:, None] * inp.agent_mask.shape[0] + ts[None]).reshape(-1)
