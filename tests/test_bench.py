@@ -175,3 +175,20 @@ def test_rows_of_other_code_are_kept_but_not_mixed(tmp_path, monkeypatch, capsys
 
 def test_job_keys_carry_the_schema_version():
     assert all(job["key"].startswith(f"v{RESULTS_SCHEMA_VERSION}/") for job in tiny().jobs())
+
+
+def test_same_episodes_names_a_changed_outcome_and_ignores_the_machine(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "experiments"))
+    from same_episodes import main
+
+    row = {"scenario": "merge", "traffic": "reactive", "planner": "cv", "seed": 1, "score": 0.5,
+           "wall_s": 1.0, "provenance": {"code_version": "a"}}
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    a.write_text(json.dumps(row) + "\n")
+    b.write_text(json.dumps(row | {"wall_s": 2.0, "provenance": {"code_version": "b"}}) + "\n")
+    assert main([str(a), str(b)]) == 0
+    b.write_text(json.dumps(row | {"score": 0.25}) + "\n")
+    assert main([str(a), str(b)]) == 1
+    b.write_text("not json\n")
+    with pytest.raises(SystemExit, match="b.jsonl: line 1"):
+        main([str(a), str(b)])
