@@ -2,7 +2,9 @@
 
 An episode's ego is driven either by the reference IDM/MOBIL driver or by
 the tracker following randomly sampled rough plans, so ego futures are
-diverse. Every ``stride``-th frame with 3 s of history and 5 s of future
+diverse, or, with an ``EgoDriver`` (``ego_planner``, e.g.
+``planners.candidates.PlannerDriver``), by the tracker following a planner's
+choices: on-policy data, whose states are the ones that planner reaches. Every ``stride``-th frame with 3 s of history and 5 s of future
 becomes a sample. With ``counterfactual = M``, the world is cloned every
 ``branch_every`` frames and rolled forward M times, each with a different
 rough plan: the same history with several ego futures and the true reaction
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -34,6 +37,14 @@ LABEL_LOOKBACK_FRAMES = int(round(LOOKBACK_S * FRAME_HZ))
 PlanSource = Callable[[World], Sequence[Plan]]  # the candidate plans for the ego of a world, now (at least one)
 
 
+class EgoDriver(Protocol):
+    """Drives a collection episode's factual ego: asked every ``period_s`` for the plan to track from now."""
+
+    period_s: float
+
+    def __call__(self, episode: Episode) -> Plan: ...
+
+
 @dataclass(frozen=True)
 class CollectConfig:
     max_agents: int = DEFAULT_MAX_AGENTS
@@ -48,13 +59,15 @@ class CollectConfig:
     labels: str = "cue"  # maneuver label rule (envs.labels.LABEL_RULES)
     history_noise_m: float = 0.0  # sensor noise: N(0, this) on the other vehicles' history x and y
     candidate_share: float = 0.0  # share of branches that follow one of a PlanSource's candidates, not a random plan
+    ego_planner: str = ""  # the planner whose EgoDriver drives the non-reference egos ("": random plans)
 
     def __post_init__(self):
         check_rule(self.labels)
         if not self.history_noise_m >= 0:
             raise ValueError(f"history noise must be >= 0 m, got {self.history_noise_m}")
-        if not 0.0 <= self.candidate_share <= 1.0:
-            raise ValueError(f"candidate share must be in [0, 1], got {self.candidate_share}")
+        for name in ("candidate_share", "reference_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name.replace('_', ' ')} must be in [0, 1], got {getattr(self, name)}")
 
     @property
     def area(self) -> PredictionArea:
@@ -202,16 +215,19 @@ def _crashes(world: World, now: int) -> tuple[dict[int, int], bool]:
     return first, any(now < round(c.time_s * FRAME_HZ) <= end for c in world.collisions)
 
 
-def collect_episode(scenario: Scenario, seed: int, config: CollectConfig,
-                    candidates: PlanSource | None = None) -> tuple[list[dict], list[float], int]:
+def collect_episode(scenario: Scenario, seed: int, config: CollectConfig, candidates: PlanSource | None = None,
+                    driver: EgoDriver | None = None) -> tuple[list[dict], list[float], int]:
     """All samples of one episode, plus the counterfactual spread (m) per target and crashed-branch count.
 
     The spread of a target at a branching state is the largest distance
     between its positions at 5 s in two branches where nobody crashed.
-    ``candidates`` is needed when ``config.candidate_share`` > 0.
+    ``candidates`` is needed when ``config.candidate_share`` > 0, ``driver`` (``config.ego_planner``'s)
+    when ``config.ego_planner`` is set.
     """
     if config.candidate_share and candidates is None:
         raise ValueError(f"candidate share {config.candidate_share} needs a source of candidate plans")
+    if bool(config.ego_planner) != (driver is not None):
+        raise ValueError(f"ego planner {config.ego_planner!r} and driver {driver!r}: give both or neither")
     rng = np.random.default_rng([seed, 7])
     use_reference = rng.random() < config.reference_share
     episode = Episode(scenario, seed, ego="idm" if use_reference else "tracker")
@@ -220,6 +236,7 @@ def collect_episode(scenario: Scenario, seed: int, config: CollectConfig,
     scenes = {0: world.scene()}
     branch_samples, spreads, crashed_branches = [], [], 0
     next_plan_at = 0.0
+    driver_frames = max(1, round(driver.period_s * FRAME_HZ)) if driver is not None else 0
     while not episode.done:
         t = world.frame
         if t >= HISTORY_FRAMES - 1 and config.counterfactual and t % config.branch_every == 0:
@@ -227,7 +244,9 @@ def collect_episode(scenario: Scenario, seed: int, config: CollectConfig,
             branch_samples += out[0]
             spreads += out[1]
             crashed_branches += out[2]
-        if not use_reference and episode.time_s >= next_plan_at:
+        if not use_reference and driver is not None and t % driver_frames == 0:
+            world.ego.follow(driver(episode))
+        elif not use_reference and driver is None and episode.time_s >= next_plan_at:
             world.ego.follow(random_plan(world, rng))
             next_plan_at = episode.time_s + rng.uniform(*config.replan_s)
         episode.step_frame()

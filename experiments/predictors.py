@@ -77,6 +77,13 @@ SCENARIOS = {
     "highway_congested": (str(VARIANTS / "highway_congested.toml"), NOISE_M, 0, {"train": 0, "val": 0, "test": 12}),
 }
 HELD_OUT = ("highway_congested",)
+# On-policy training files: the interactive scenarios with every ego driven by the cv planner (no
+# reference episodes), so that branches start where a planner waits, leans and merges; seeds of their
+# own. Only the models named in ON_POLICY_MODELS train on them.
+ON_POLICY = {"merge_interactive": 20, "lane_drop": 15, "exit_interactive": 30}
+ON_POLICY_PLANNER = "cv"
+ON_POLICY_SEED = 1500
+ON_POLICY_MODELS = ("cit_onpolicy",)
 SHIPPED = ("cit", "cit_v5", "pip", "cslstm")
 # the issue's goals: cit against each of these at every horizon (RMSE), and on average (RMSE, NLL)
 PER_HORIZON_BASELINES = ("cv", "cslstm")
@@ -96,17 +103,37 @@ def files(split: str) -> list[str]:
     return [str(data_file(split, s)) for s in scenarios(split) if s not in HELD_OUT]
 
 
+def on_policy_file(scenario: str) -> Path:
+    return DATA / f"train_onpolicy_{scenario}.citsim"
+
+
+def training_files(model: str) -> list[str]:
+    """The files ``model`` trains on: the training split's, and the on-policy files for ON_POLICY_MODELS."""
+    extra = [str(on_policy_file(s)) for s in ON_POLICY] if model in ON_POLICY_MODELS else []
+    return files("train") + extra
+
+
 def collect(splits) -> None:
     for split in splits:
         for name in scenarios(split):
-            out = data_file(split, name)
-            if out.exists():
-                continue
             scenario, noise, counterfactual, episodes = SCENARIOS[name]
-            subprocess.run(CITSIM + ["collect", "--scenario", scenario, "--episodes", str(episodes[split]), "--seed",
-                                     str(SPLITS[split]), "--counterfactual", str(counterfactual),
-                                     "--candidate-share", str(CANDIDATE_SHARE), "--history-noise-m", str(noise), "--workers", "1", "--out", str(out), "--json"],
-                           check=True, stdout=subprocess.DEVNULL)
+            collect_file(data_file(split, name), scenario, episodes[split], SPLITS[split], counterfactual, noise)
+    if "train" in splits:
+        for name, episodes in ON_POLICY.items():
+            scenario, noise, counterfactual, _ = SCENARIOS[name]
+            collect_file(on_policy_file(name), scenario, episodes, ON_POLICY_SEED, counterfactual, noise,
+                         ["--ego-planner", ON_POLICY_PLANNER, "--reference-share", "0"])
+
+
+def collect_file(out: Path, scenario: str, episodes: int, seed: int, counterfactual: int, noise: float,
+                 extra: list[str] = ()) -> None:
+    """``citsim collect`` one file, unless it exists."""
+    if out.exists():
+        return
+    subprocess.run(CITSIM + ["collect", "--scenario", scenario, "--episodes", str(episodes), "--seed", str(seed),
+                             "--counterfactual", str(counterfactual), "--candidate-share", str(CANDIDATE_SHARE),
+                             "--history-noise-m", str(noise), "--workers", "1", "--out", str(out), "--json", *extra],
+                   check=True, stdout=subprocess.DEVNULL)
 
 
 def config_path(model: str) -> Path:
@@ -115,7 +142,7 @@ def config_path(model: str) -> Path:
 
 def train(model: str) -> None:
     subprocess.run(CITSIM + ["train", "--config", str(config_path(model)),
-                             "--data", *files("train"), "--val", *files("val"), "--out", str(RUNS / model)],
+                             "--data", *training_files(model), "--val", *files("val"), "--out", str(RUNS / model)],
                    check=True)
 
 
@@ -155,8 +182,10 @@ def ship(model: str, tag: str) -> None:
     for name in SHIPPED_FILES:
         shutil.copyfile(RUNS / model / name, out / name)
     (out / "eval.json").write_text(json.dumps(tested, indent=2) + "\n")
-    record = {split: [{"file": data_file(split, s).name, "metadata": DatasetReader(data_file(split, s)).metadata}
-                      for s in scenarios(split)] for split in SPLITS}
+    used = {split: training_files(model) if split == "train" else [str(data_file(split, s)) for s in scenarios(split)]
+            for split in SPLITS}
+    record = {split: [{"file": Path(f).name, "metadata": DatasetReader(f).metadata} for f in paths]
+              for split, paths in used.items()}
     (out / "data.json").write_text(json.dumps(record, indent=2) + "\n")
 
 

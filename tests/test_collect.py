@@ -177,3 +177,38 @@ def test_candidate_share_needs_a_source_and_share_zero_never_asks_it():
     with_source = stack_samples(collect_episode(SHORT_MERGE, 11, config, refuse)[0], config.max_agents)
     without = stack_samples(collect_episode(SHORT_MERGE, 11, config)[0], config.max_agents)
     assert all(with_source[k].tobytes() == without[k].tobytes() for k in without)
+
+
+def test_a_planner_drives_the_factual_ego_as_in_closed_loop():
+    from citsim.app.runner import simulate
+    from planners.candidates import PlannerDriver
+    from planners.registry import resolve_planner
+
+    asked = []
+
+    class Recording(PlannerDriver):
+        def __call__(self, episode):
+            asked.append(episode.world.frame)
+            return super().__call__(episode)
+
+    config = CollectConfig(reference_share=0.0, ego_planner="cv")
+    data = stack_samples(collect_episode(SHORT_MERGE, 11, config, driver=Recording("cv"))[0], config.max_agents)
+    assert asked == list(range(0, asked[-1] + 1, 3))  # every 0.6 s replanning period, from the start
+    closed_loop, _ = simulate(SHORT_MERGE, resolve_planner("cv"), 11)
+    ego_xy = closed_loop.log.arrays()["state"][:, :2]  # per frame, from frame 0
+    np.testing.assert_allclose(data["origin"], ego_xy[data["frame"]], atol=1e-6)  # the states cv reaches
+
+
+def test_an_ego_planner_needs_its_driver_and_shares_stay_in_range():
+    with pytest.raises(ValueError, match="give both or neither"):
+        collect_episode(SHORT_MERGE, 11, CollectConfig(ego_planner="cv"))
+    with pytest.raises(ValueError, match=r"reference share must be in \[0, 1\]"):
+        CollectConfig(reference_share=1.5)
+
+
+def test_collect_names_an_ego_planner_that_chooses_no_plans(tmp_path, capsys):
+    out = tmp_path / "x.citsim"
+    for planner, message in (("idm", "drives itself"), ("nope", "unknown planner 'nope'; valid: cit")):
+        assert citsim(["collect", "--scenario", "merge", "--episodes", "1", "--out", str(out),
+                       "--ego-planner", planner]) == 2
+        assert message in capsys.readouterr().err and not out.exists()

@@ -21,7 +21,7 @@ from envs.collect import CollectConfig, collect_episode, stack_samples
 from envs.dataset import DatasetWriter, sample_fields
 from envs.labels import LABEL_RULES
 from envs.scenarios import Scenario, load_scenario
-from planners.candidates import candidate_plans
+from planners.candidates import PlannerDriver, candidate_plans
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -50,13 +50,20 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="share of the counterfactual branches that follow one of the planner's candidates "
                              "(lane keep/change at IDM speed targets, braking, lean) instead of a random plan "
                              "(default: 0)")
+    parser.add_argument("--ego-planner", default="", metavar="PLANNER",
+                        help="a planner of the table (e.g. cv) drives the egos that the reference IDM/MOBIL "
+                             "driver does not, instead of random plans: on-policy data (default: random plans)")
+    parser.add_argument("--reference-share", type=non_negative_number, default=CollectConfig.reference_share,
+                        metavar="P", help="share of the episodes whose ego is the reference IDM/MOBIL driver "
+                                          f"(default: {CollectConfig.reference_share:g})")
     parser.add_argument("--workers", type=integer(1), default=1)
     parser.add_argument("--json", action="store_true", help="print the collection report as JSON")
 
 
 def _one(job: tuple[Scenario, int, CollectConfig]):
     scenario, seed, config = job
-    samples, spreads, crashed = collect_episode(scenario, seed, config, candidate_plans)
+    driver = PlannerDriver(config.ego_planner) if config.ego_planner else None
+    samples, spreads, crashed = collect_episode(scenario, seed, config, candidate_plans, driver)
     return stack_samples(samples, config.max_agents), spreads, crashed
 
 
@@ -82,7 +89,10 @@ def main(args: argparse.Namespace) -> int:
     config = CollectConfig(max_agents=args.max_agents, area_ahead_m=args.area_m, area_behind_m=args.area_m,
                            area_lateral_m=args.area_lateral_m, stride=args.stride, counterfactual=args.counterfactual,
                            branch_every=args.branch_every, labels=args.labels,
-                           history_noise_m=args.history_noise_m, candidate_share=args.candidate_share)
+                           history_noise_m=args.history_noise_m, candidate_share=args.candidate_share,
+                           reference_share=args.reference_share, ego_planner=args.ego_planner)
+    if config.ego_planner:
+        PlannerDriver(config.ego_planner)  # an unknown planner, or one that drives itself, fails now
     seeds = list(range(args.seed, args.seed + args.episodes))
     metadata = {"scenario": scenario.name, "seeds": [seeds[0], seeds[-1]], "config": config.__dict__,
                 "area": dataclasses.asdict(config.area),
