@@ -196,7 +196,7 @@ def test_a_planner_drives_the_factual_ego_as_in_closed_loop():
     assert asked == list(range(0, asked[-1] + 1, 3))  # every 0.6 s replanning period, from the start
     closed_loop, _ = simulate(SHORT_MERGE, resolve_planner("cv"), 11)
     ego_xy = closed_loop.log.arrays()["state"][:, :2]  # per frame, from frame 0
-    np.testing.assert_allclose(data["origin"], ego_xy[data["frame"]], atol=1e-6)  # the states cv reaches
+    np.testing.assert_array_equal(data["origin"], ego_xy[data["frame"]])  # the states cv reaches, bit for bit
 
 
 def test_an_ego_planner_needs_its_driver_and_shares_stay_in_range():
