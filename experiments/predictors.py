@@ -19,6 +19,8 @@ Steps (each skips outputs that exist; training resumes unfinished runs):
    position noise on histories; eager lane changers for lane-change labels; slow stop-and-go traffic at
    2-20 m/s). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s, denser, on 3.6 m lanes)
    is collected for the test split only: no model trains or selects on it, it measures transfer.
+   With the training split come on-policy files (``ON_POLICY``: the interactive scenarios with the
+   cv planner driving every ego), which only the models of ``ON_POLICY_MODELS`` train on.
 2. ``train``: ``citsim train`` each model's experiments/configs/NAME.toml into runs/predictors/NAME on
    the training files, early-stopping on the validation files.
 3. ``eval``: ``citsim eval`` every model on each scenario's file of one split, with the full and the
