@@ -19,8 +19,8 @@ Steps (each skips outputs that exist; training resumes unfinished runs):
    position noise on histories; eager lane changers for lane-change labels; slow stop-and-go traffic at
    2-20 m/s). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s, denser, on 3.6 m lanes)
    is collected for the test split only: no model trains or selects on it, it measures transfer.
-   With the training split come on-policy files (``ON_POLICY``: the interactive scenarios with the
-   cv planner driving every ego), which only the models of ``ON_POLICY_MODELS`` train on.
+   With the training split come on-policy files (``ON_POLICY``: the interactive scenarios with a
+   planner driving every ego), which only the models of ``ON_POLICY_MODELS`` train on.
 2. ``train``: ``citsim train`` each model's experiments/configs/NAME.toml into runs/predictors/NAME on
    the training files, early-stopping on the validation files.
 3. ``eval``: ``citsim eval`` every model on each scenario's file of one split, with the full and the
@@ -79,13 +79,12 @@ SCENARIOS = {
     "highway_congested": (str(VARIANTS / "highway_congested.toml"), NOISE_M, 0, {"train": 0, "val": 0, "test": 12}),
 }
 HELD_OUT = ("highway_congested",)
-# On-policy training files: the interactive scenarios with every ego driven by the cv planner (no
-# reference episodes), so that branches start where a planner waits, leans and merges; seeds of their
-# own. Only the models named in ON_POLICY_MODELS train on them.
+# On-policy training files: the interactive scenarios with every ego driven by a planner (no reference
+# episodes), so that branches start where that planner waits, leans and merges; seeds of their own.
+# ON_POLICY_MODELS: the models that train on them, and the planner whose files each adds.
 ON_POLICY = {"merge_interactive": 20, "lane_drop": 15, "exit_interactive": 30}
-ON_POLICY_PLANNER = "cv"
 ON_POLICY_SEED = 1500
-ON_POLICY_MODELS = ("cit_onpolicy",)
+ON_POLICY_MODELS = {"cit_onpolicy": "cv", "cit_onpolicy_cit": "cit"}
 SHIPPED = ("cit", "cit_v5", "pip", "cslstm")
 # the issue's goals: cit against each of these at every horizon (RMSE), and on average (RMSE, NLL)
 PER_HORIZON_BASELINES = ("cv", "cslstm")
@@ -105,13 +104,14 @@ def files(split: str) -> list[str]:
     return [str(data_file(split, s)) for s in scenarios(split) if s not in HELD_OUT]
 
 
-def on_policy_file(scenario: str) -> Path:
-    return DATA / f"train_onpolicy_{scenario}.citsim"
+def on_policy_file(scenario: str, planner: str) -> Path:
+    return DATA / f"train_onpolicy_{planner}_{scenario}.citsim"
 
 
 def training_files(model: str) -> list[str]:
     """The files ``model`` trains on: the training split's, and the on-policy files for ON_POLICY_MODELS."""
-    extra = [str(on_policy_file(s)) for s in ON_POLICY] if model in ON_POLICY_MODELS else []
+    planner = ON_POLICY_MODELS.get(model)
+    extra = [str(on_policy_file(s, planner)) for s in ON_POLICY] if planner else []
     return files("train") + extra
 
 
@@ -121,10 +121,11 @@ def collect(splits) -> None:
             scenario, noise, counterfactual, episodes = SCENARIOS[name]
             collect_file(data_file(split, name), scenario, episodes[split], SPLITS[split], counterfactual, noise)
     if "train" in splits:
-        for name, episodes in ON_POLICY.items():
-            scenario, noise, counterfactual, _ = SCENARIOS[name]
-            collect_file(on_policy_file(name), scenario, episodes, ON_POLICY_SEED, counterfactual, noise,
-                         ["--ego-planner", ON_POLICY_PLANNER, "--reference-share", "0"])
+        for planner in sorted(set(ON_POLICY_MODELS.values())):
+            for name, episodes in ON_POLICY.items():
+                scenario, noise, counterfactual, _ = SCENARIOS[name]
+                collect_file(on_policy_file(name, planner), scenario, episodes, ON_POLICY_SEED, counterfactual,
+                             noise, ["--ego-planner", planner, "--reference-share", "0"])
 
 
 def collect_file(out: Path, scenario: str, episodes: int, seed: int, counterfactual: int, noise: float,
