@@ -1,10 +1,11 @@
 """Whether two benchmark runs produced the same episodes.
 
-    python experiments/same_episodes.py A/results.jsonl B/results.jsonl [--json]
+    python experiments/same_episodes.py RUN_A RUN_B [--json]
 
-Rows are matched by scenario, traffic, planner and seed; every outcome field is compared exactly,
-except those that depend on the machine or the commit (wall time, latencies, the job key and the
-provenance). Exit status 0 when every shared row is the same and both files hold the same rows.
+RUN_A and RUN_B are ``citsim bench`` output folders. Rows are matched by scenario, traffic, planner
+and seed; every outcome field is compared exactly, except those that depend on the machine or the
+commit (wall time, latencies, the job key and the provenance). Exit status 0 when every shared row is
+the same and both runs hold the same rows.
 """
 
 from __future__ import annotations
@@ -14,21 +15,21 @@ import json
 import sys
 from pathlib import Path
 
+from citsim.app.bench.results import RESULTS_NAME, parse_lines
+
 MACHINE_FIELDS = frozenset({"key", "provenance", "wall_s", "latency_max_ms", "latency_p50_ms",
                             "latency_p95_ms", "predict_ms"})
 
 
-def load_rows(path: Path) -> dict[tuple, dict]:
-    """Rows of one results.jsonl keyed by (scenario, traffic, planner, seed)."""
-    rows = {}
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
-        try:
-            row = json.loads(line)
-            key = (row["scenario"], row["traffic"], row["planner"], row["seed"])
-        except (json.JSONDecodeError, KeyError) as error:
-            raise SystemExit(f"{path}: line {number}: not a results row ({error})")
-        rows[key] = row
-    return rows
+def keyed(folder: Path) -> dict[tuple, dict]:
+    """A bench folder's rows keyed by (scenario, traffic, planner, seed); a line that is no valid row
+    stops the comparison, naming it (a row left out would read as an episode that did not run)."""
+    path = folder / RESULTS_NAME
+    report = parse_lines(path.read_bytes())
+    if report.rejected:
+        bad = report.rejected[0]
+        raise SystemExit(f"{path}: line {bad.line}: {bad.reason}")
+    return {(r["scenario"], r["traffic"], r["planner"], r["seed"]): r for r in report.rows.values()}
 
 
 def differences(a: dict, b: dict) -> dict[str, tuple]:
@@ -39,11 +40,11 @@ def differences(a: dict, b: dict) -> dict[str, tuple]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("a", type=Path)
-    parser.add_argument("b", type=Path)
+    parser.add_argument("a", type=Path, help="a citsim bench output folder")
+    parser.add_argument("b", type=Path, help="another one")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    a, b = load_rows(args.a), load_rows(args.b)
+    a, b = keyed(args.a), keyed(args.b)
     shared = sorted(set(a) & set(b))
     changed = {"/".join(map(str, k)): differences(a[k], b[k]) for k in shared}
     changed = {k: v for k, v in changed.items() if v}

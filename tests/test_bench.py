@@ -181,14 +181,16 @@ def test_same_episodes_names_a_changed_outcome_and_ignores_the_machine(tmp_path,
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "experiments"))
     from same_episodes import main
 
-    row = {"scenario": "merge", "traffic": "reactive", "planner": "cv", "seed": 1, "score": 0.5,
-           "wall_s": 1.0, "provenance": {"code_version": "a"}}
-    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
-    a.write_text(json.dumps(row) + "\n")
-    b.write_text(json.dumps(row | {"wall_s": 2.0, "provenance": {"code_version": "b"}}) + "\n")
+    row = {"key": "v2/merge@d/reactive/cv/1/p0", "scenario": "merge", "scenario_digest": "d", "traffic": "reactive",
+           "planner": "cv", "seed": 1, "score": 0.5, "schema_version": RESULTS_SCHEMA_VERSION, "wall_s": 1.0,
+           "provenance": {"code_version": "a"}}
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    (a / RESULTS_NAME).write_text(json.dumps(row) + "\n")
+    (b / RESULTS_NAME).write_text(json.dumps(row | {"wall_s": 2.0, "provenance": {"code_version": "b"}}) + "\n")
     assert main([str(a), str(b)]) == 0
-    b.write_text(json.dumps(row | {"score": 0.25}) + "\n")
+    (b / RESULTS_NAME).write_text(json.dumps(row | {"score": 0.25}) + "\n")
     assert main([str(a), str(b)]) == 1
-    b.write_text("not json\n")
-    with pytest.raises(SystemExit, match="b.jsonl: line 1"):
+    (b / RESULTS_NAME).write_text("not json\n")
+    with pytest.raises(SystemExit, match=f"{RESULTS_NAME}: line 1: not valid JSON"):
         main([str(a), str(b)])
