@@ -20,7 +20,8 @@ Steps (each skips outputs that exist; training resumes unfinished runs):
    2-20 m/s). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s, denser, on 3.6 m lanes)
    is collected for the test split only: no model trains or selects on it, it measures transfer.
    With the training split come on-policy files (``ON_POLICY``: the interactive scenarios with a
-   planner driving every ego), which only the models of ``ON_POLICY_MODELS`` train on.
+   planner driving every ego), which only the models of ``ON_POLICY_MODELS`` train on, and the extra
+   episodes of ``MORE_DATA`` (more of a training regime, seeds of their own) for the models named there.
 2. ``train``: ``citsim train`` each model's experiments/configs/NAME.toml into runs/predictors/NAME on
    the training files, early-stopping on the validation files.
 3. ``eval``: ``citsim eval`` every model on each scenario's file of one split, with the full and the
@@ -85,6 +86,8 @@ HELD_OUT = ("highway_congested",)
 ON_POLICY = {"merge_interactive": 20, "lane_drop": 15, "exit_interactive": 30}
 ON_POLICY_SEED = 1500
 ON_POLICY_MODELS = {"cit_onpolicy": "cv", "cit_onpolicy_cit": "cit"}
+# MORE_DATA: models that train on more episodes of a training regime: model -> {scenario: (episodes, first seed)}
+MORE_DATA = {"cit_slowdata": {"highway_slow": (30, 1600)}}
 SHIPPED = ("cit", "cit_v5", "pip", "cslstm")
 # the issue's goals: cit against each of these at every horizon (RMSE), and on average (RMSE, NLL)
 PER_HORIZON_BASELINES = ("cv", "cslstm")
@@ -108,11 +111,16 @@ def on_policy_file(scenario: str, planner: str) -> Path:
     return DATA / f"train_onpolicy_{planner}_{scenario}.citsim"
 
 
+def more_data_file(scenario: str) -> Path:
+    return DATA / f"train_more_{scenario}.citsim"
+
+
 def training_files(model: str) -> list[str]:
-    """The files ``model`` trains on: the training split's, and the on-policy files for ON_POLICY_MODELS."""
+    """The files ``model`` trains on: the training split's, the on-policy files for ON_POLICY_MODELS and the
+    extra episodes for MORE_DATA."""
     planner = ON_POLICY_MODELS.get(model)
     extra = [str(on_policy_file(s, planner)) for s in ON_POLICY] if planner else []
-    return files("train") + extra
+    return files("train") + extra + [str(more_data_file(s)) for s in MORE_DATA.get(model, {})]
 
 
 def collect(splits) -> None:
@@ -126,6 +134,9 @@ def collect(splits) -> None:
                 scenario, noise, counterfactual, _ = SCENARIOS[name]
                 collect_file(on_policy_file(name, planner), scenario, episodes, ON_POLICY_SEED, counterfactual,
                              noise, ["--ego-planner", planner, "--reference-share", "0"])
+        for name, (episodes, seed) in sorted({k: v for more in MORE_DATA.values() for k, v in more.items()}.items()):
+            scenario, noise, counterfactual, _ = SCENARIOS[name]
+            collect_file(more_data_file(name), scenario, episodes, seed, counterfactual, noise)
 
 
 def collect_file(out: Path, scenario: str, episodes: int, seed: int, counterfactual: int, noise: float,

@@ -178,9 +178,36 @@ def test_intention_channel_switch_adds_the_target_plane():
     assert with_channel.to_current.q.in_features == without.to_current.q.in_features + 1
 
 
+def _boosted(d, dv: float):
+    """The same scenes with every vehicle, and the ego's plan, ``dv`` m/s faster along the road."""
+    h = d["history"].copy()
+    ago = (np.arange(h.shape[2]) - (h.shape[2] - 1)) * 0.2
+    h[..., 0] += dv * ago
+    h[..., 2] += dv
+    plan = d["future"][:, :1].copy()
+    plan[..., 0] += dv * np.arange(1, 26) * 0.2
+    return model_input(h, d["history_mask"], d["agent_mask"], d["is_target"], plan)
+
+
+def test_flow_frame_answers_a_uniformly_faster_scene_with_the_same_prediction_moved_along():
+    d, inp = sample_input()
+    boosted = _boosted(d, 7.0)
+    shift = torch.zeros(25, 2)
+    shift[:, 0] = 7.0 * torch.arange(1, 26) * 0.2
+    flow, ground = small_net("cit", track_frame="flow"), small_net("cit")
+    a, b = run(flow, inp), run(flow, boosted)
+    torch.testing.assert_close(b["mean"], a["mean"] + shift, atol=1e-4, rtol=0)
+    for name in ("sigma", "rho", "mode_logp"):
+        torch.testing.assert_close(b[name], a[name], atol=1e-5, rtol=0)
+    moved = run(ground, boosted)["mean"] - shift  # the road frame sees the speed (random weights: a small change)
+    assert (moved - run(ground, inp)["mean"]).abs().max() > 1e-4 > (b["mean"] - shift - a["mean"]).abs().max()
+
+
 def test_inconsistent_spec_is_refused():
     with pytest.raises(SpecError, match="needs both"):
         NetSpec(use_future=False)
+    with pytest.raises(SpecError, match="track_frame 'ego' unknown; valid: ground, flow"):
+        NetSpec(track_frame="ego")
     with pytest.raises(SpecError, match="unknown model setting"):
         NetSpec.from_dict({"bogus": 1})
 

@@ -7,6 +7,11 @@ Forward pass for T targets and K ego plans (outputs batched as K x T):
    its own reference (a history to the vehicle's current position, the plan
    to the target's constant-velocity path, so it encodes how the plan closes
    in on the target). Histories are encoded once and reused for all K plans.
+   With ``track_frame = "flow"`` the histories are seen from a frame that moves
+   at the scene's mean current velocity (the traffic's flow), so no input shows
+   an absolute speed: a scene and the same scene with every vehicle a constant
+   amount faster give the same answer, up to that constant velocity (the
+   decoder's constant-velocity prior adds each target's own velocity back).
 2. Intention graphs: neighbour encodings in the target-centric grid at their
    current positions (current domain, V^c, one per target), the plan encoding
    at the ego's current position (future domain, V^f, one per plan x target);
@@ -44,8 +49,10 @@ from citsim.models.encoders import TrackEncoder, leaky
 from citsim.models.fusion import FusionFCN
 from citsim.models.grid import cell_index, place
 from citsim.models.social import SocialPooling
+from envs.scene import FRAME_DT
 
 INTERACTIONS = ("none", "self", "cross")
+TRACK_FRAMES = ("ground", "flow")  # histories seen from the road, or from a frame moving with the traffic
 
 
 class SpecError(ValueError):
@@ -74,6 +81,7 @@ class NetSpec:
     sigma_floor_growth: float = 0.0  # m/s: the smallest sigma grows by this per second of horizon
     cell_length_m: float = 4.0  # the 25 x 5 grids' cells along the road (citsim.models.grid)
     cell_width_m: float = 4.0  # ... and across it
+    track_frame: str = "ground"  # "ground" | "flow": histories relative to the scene's mean velocity (TRACK_FRAMES)
 
     def __post_init__(self):
         if self.interaction not in INTERACTIONS:
@@ -83,6 +91,8 @@ class NetSpec:
             raise SpecError(f"interaction {self.interaction!r} needs both use_current and use_future")
         if self.use_iie and not both:
             raise SpecError("use_iie needs both use_current and use_future")
+        if self.track_frame not in TRACK_FRAMES:
+            raise SpecError(f"track_frame {self.track_frame!r} unknown; valid: {', '.join(TRACK_FRAMES)}")
         if not (self.cell_length_m > 0 and self.cell_width_m > 0):
             raise SpecError(f"grid cells must be positive, got {self.cell_length_m} x {self.cell_width_m} m")
 
@@ -104,6 +114,23 @@ class NetSpec:
         if unknown:
             raise SpecError(f"unknown model setting(s) {unknown}; valid: {', '.join(sorted(known))}")
         return cls(**values)
+
+
+def flow_velocity(velocity: torch.Tensor, agent_mask: torch.Tensor) -> torch.Tensor:
+    """(S, 2): the mean current velocity of each scene's tracked vehicles (the frame of ``track_frame = "flow"``)."""
+    mask = agent_mask.to(velocity.dtype)[..., None]
+    return (velocity * mask).sum(1) / mask.sum(1).clamp(min=1.0)
+
+
+def relative_tracks(inp: ModelInput, frame: str) -> torch.Tensor:
+    """(S, A, 16, 2): every history relative to its vehicle's current position, seen from ``frame``."""
+    now = inp.history[..., -1, :]
+    own = inp.history - now[..., None, :]
+    if frame == "flow":
+        frames = inp.history.shape[2]
+        ago = (torch.arange(frames, dtype=own.dtype) - (frames - 1)) * FRAME_DT  # -3.0 .. 0 s
+        own = own - flow_velocity(inp.velocity, inp.agent_mask)[:, None, None, :] * ago[:, None]
+    return own
 
 
 def _tokens(graph: torch.Tensor) -> torch.Tensor:
@@ -204,7 +231,7 @@ class ConditionalNet(nn.Module):
         ts, ta = inp.target_scene, inp.target_agent
         n_targets = ts.shape[0]
         now = inp.history[..., -1, :]
-        own = inp.history - now[..., None, :]
+        own = relative_tracks(inp, s.track_frame)
         xi_tar = self.target_encoder(own[ts, ta])
         graphs = []  # (P, T, C, H', W'): P = 1 for the current domain, which every plan shares
         if s.use_current:
