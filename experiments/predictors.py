@@ -87,7 +87,8 @@ ON_POLICY = {"merge_interactive": 20, "lane_drop": 15, "exit_interactive": 30}
 ON_POLICY_SEED = 1500
 ON_POLICY_MODELS = {"cit_onpolicy": "cv", "cit_onpolicy_cit": "cit"}
 # MORE_DATA: models that train on more episodes of a training regime: model -> {scenario: (episodes, first seed)}
-MORE_DATA = {"cit_slowdata": {"highway_slow": (30, 1600)}}
+SLOW_MORE = {"highway_slow": (30, 1600)}
+MORE_DATA = {"cit_slowdata": SLOW_MORE, "cit_flow_slowdata": SLOW_MORE}
 SHIPPED = ("cit", "cit_v5", "pip", "cslstm")
 # the goals: cit against each of these at every horizon (RMSE), and on average (RMSE, NLL)
 PER_HORIZON_BASELINES = ("cv", "cslstm")
