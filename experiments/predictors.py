@@ -18,7 +18,9 @@ Steps (each skips outputs that exist; training resumes unfinished runs):
    variants of ``experiments/scenarios/variants`` (3.5-3.75 m lanes, heterogeneous drivers, 0.1 m
    position noise on histories; eager lane changers for lane-change labels; slow stop-and-go traffic at
    2-20 m/s). The held-out regime (congested stop-and-go traffic at 0.5-15 m/s, denser, on 3.6 m lanes)
-   is collected for the test split only: no model trains or selects on it, it measures transfer.
+   is collected for the test split only: no model trains or selects on it, it measures transfer. The
+   slow traffic has a second, larger validation set (``SELECTION_ONLY``: 20 episodes, seeds 2100+) that
+   selection reads and early stopping does not.
    With the training split come on-policy files (``ON_POLICY``: the interactive scenarios with a
    planner driving every ego), which only the models of ``ON_POLICY_MODELS`` train on, and the extra
    episodes of ``MORE_DATA`` (more of a training regime, seeds of their own) for the models named there.
@@ -78,8 +80,12 @@ SCENARIOS = {
     "highway_weaving": (str(VARIANTS / "highway_weaving.toml"), NOISE_M, 0, {"train": 24, "val": 4, "test": 12}),
     "highway_slow": (str(VARIANTS / "highway_slow.toml"), NOISE_M, 1, {"train": 10, "val": 2, "test": 0}),
     "highway_congested": (str(VARIANTS / "highway_congested.toml"), NOISE_M, 0, {"train": 0, "val": 0, "test": 12}),
+    "highway_slow_20": (str(VARIANTS / "highway_slow.toml"), NOISE_M, 1, {"train": 0, "val": 20, "test": 0}),
 }
 HELD_OUT = ("highway_congested",)
+# Selection-only sets: evaluated with their split, not used for early stopping (the models were trained without
+# them), first seed offset from the split's so that they share no episode with the split's own set of the regime.
+SELECTION_ONLY = {"highway_slow_20": 100}
 # On-policy training files: the interactive scenarios with every ego driven by a planner (no reference
 # episodes), so that branches start where that planner waits, leans and merges; seeds of their own.
 # ON_POLICY_MODELS: the models that train on them, and the planner whose files each adds.
@@ -88,7 +94,7 @@ ON_POLICY_SEED = 1500
 ON_POLICY_MODELS = {"cit_onpolicy": "cv", "cit_onpolicy_cit": "cit"}
 # MORE_DATA: models that train on more episodes of a training regime: model -> {scenario: (episodes, first seed)}
 SLOW_MORE = {"highway_slow": (30, 1600)}
-MORE_DATA = {"cit_slowdata": SLOW_MORE, "cit_flow_slowdata": SLOW_MORE}
+MORE_DATA = {"cit": SLOW_MORE, "cit_slowdata": SLOW_MORE, "cit_flow_slowdata": SLOW_MORE}
 SHIPPED = ("cit", "cit_v5", "pip", "cslstm")
 # the issue's goals: cit against each of these at every horizon (RMSE), and on average (RMSE, NLL)
 PER_HORIZON_BASELINES = ("cv", "cslstm")
@@ -104,8 +110,8 @@ def scenarios(split: str) -> list[str]:
 
 
 def files(split: str) -> list[str]:
-    """The split's files of the regimes models train and select on (the held-out regimes excluded)."""
-    return [str(data_file(split, s)) for s in scenarios(split) if s not in HELD_OUT]
+    """The split's files that models train and early-stop on (the held-out and selection-only sets excluded)."""
+    return [str(data_file(split, s)) for s in scenarios(split) if s not in HELD_OUT and s not in SELECTION_ONLY]
 
 
 def on_policy_file(scenario: str, planner: str) -> Path:
@@ -128,7 +134,8 @@ def collect(splits) -> None:
     for split in splits:
         for name in scenarios(split):
             scenario, noise, counterfactual, episodes = SCENARIOS[name]
-            collect_file(data_file(split, name), scenario, episodes[split], SPLITS[split], counterfactual, noise)
+            collect_file(data_file(split, name), scenario, episodes[split], SPLITS[split] + SELECTION_ONLY.get(name, 0),
+                         counterfactual, noise)
     if "train" in splits:
         for planner in sorted(set(ON_POLICY_MODELS.values())):
             for name, episodes in ON_POLICY.items():
