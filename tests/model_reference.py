@@ -4,7 +4,8 @@ Every plan gets its own copy of the shared tensors, the future domain is
 pooled through the full convolutional grid, attention is one
 ``scaled_dot_product_attention`` call per direction and the decoder's LSTM
 steps are written out gate by gate. It reads the parameters of a
-``ConditionalNet``, so both compute with the same weights.
+``ConditionalNet``, so both compute with the same weights. The histories' frame
+(``track_frame``) is the network's own ``relative_tracks``, a step the speed work left alone.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from citsim.models.batch import FUTURE_TIMES, ModelInput
 from citsim.models.decoder import GAUSS_PARAMS, RHO_MAX
 from citsim.models.encoders import leaky
 from citsim.models.grid import gather_from_grid, scatter_to_grid
-from citsim.models.network import ConditionalNet
+from citsim.models.network import ConditionalNet, relative_tracks
 from citsim.predictors.base import NUM_MODES
 from envs.scene import FRAME_DT, FUTURE_FRAMES
 
@@ -76,7 +77,7 @@ def reference_forward(net: ConditionalNet, inp: ModelInput) -> dict[str, torch.T
     ts, ta = inp.target_scene, inp.target_agent
     n_targets, n_slots = len(ts), inp.agent_mask.shape[1]
     now = inp.history[..., -1, :]
-    own = inp.history - now[..., None, :]
+    own = relative_tracks(inp, s.track_frame)
     xi_tar = net.target_encoder(own[ts, ta])
     xi = xi_tar.repeat(k, 1)
     graphs = []

@@ -65,7 +65,7 @@ def test_every_model_with_random_weights_matches_the_reference(name):
 
 
 @pytest.mark.parametrize("changes", [dict(pool_rows=5), dict(pool_rows=1, grid_dim=8, enc_dim=32, heads=4),
-                                     dict(frames_per_step=1, dec_hidden=32)])
+                                     dict(frames_per_step=1, dec_hidden=32), dict(track_frame="flow")])
 def test_other_widths_and_grid_pooling_match_the_reference(changes):
     spec = dataclasses.replace(MODEL_SPECS["cit"], **changes)
     assert_same(randomised(lambda: ConditionalNet(spec), 1), scene_input(plans=4, vehicles=7, seed=1))
