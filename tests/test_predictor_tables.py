@@ -71,3 +71,17 @@ def test_eval_and_table_steps_run_end_to_end(tmp_path, monkeypatch, capsys):
     results = json.loads((tmp_path / "results" / "predictors_test_shipped.json").read_text())
     assert [r["per_episode"]["episode_seed"] for r in results] == [[3000, 3001, 3002]] * 4
     assert "cit - pip" in (tmp_path / "results" / "predictors_test_shipped.md").read_text()
+
+
+def test_selection_only_sets_are_collected_apart_and_kept_out_of_early_stopping(monkeypatch):
+    calls = []
+    monkeypatch.setattr(predictors, "collect_file", lambda out, scenario, episodes, seed, *rest: calls.append(
+        (out.name, episodes, seed)))
+    predictors.collect(["val", "train"])
+    assert ("val_highway_slow_20.citsim", 20, 2100) in calls and ("val_highway_slow.citsim", 2, 2000) in calls
+    assert ("train_more_highway_slow.citsim", 30, 1600) in calls
+    assert "highway_slow_20" in predictors.scenarios("val")
+    early_stopping = [p.rsplit("/", 1)[-1] for p in predictors.files("val")]
+    assert "val_highway_slow.citsim" in early_stopping and "val_highway_slow_20.citsim" not in early_stopping
+    assert predictors.training_files("cit")[-1].endswith("train_more_highway_slow.citsim")
+    assert not any("train_more" in p for p in predictors.training_files("pip"))
